@@ -123,7 +123,8 @@ def context(mode: str, law: str) -> Context:
     """The :class:`Context` of ``mode`` and ``law`` (nominal IK postures by the per-serve solver),
     cached per data folder and its files' state (``SERVELIB_DATA`` or an edited file gives a new one)."""
     folder = data_dir()
-    state = tuple((p.name, p.stat().st_mtime_ns, p.stat().st_size) for p in sorted(folder.glob("*.toml")))
+    state = tuple((str(p.relative_to(folder)), p.stat().st_mtime_ns, p.stat().st_size)
+                  for p in sorted(folder.glob("**/*.toml")))
     # built with one BLAS thread, as in a Dask worker: the nominal postures (and so every sample)
     # have the same bits in any process
     with threadpool_limits(limits=1, user_api="blas"):

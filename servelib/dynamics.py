@@ -97,16 +97,19 @@ class BodyParams:
     subject: str = ""
 
     def __post_init__(self):
-        m = as_finite_array("masses", self.masses, (_N_BODIES,))
-        c = as_finite_array("com_local", self.com_local, (_N_BODIES, 3))
-        inertia = as_finite_array("inertia_local", self.inertia_local, (_N_BODIES, 3, 3))
+        m = as_finite_array("masses", self.masses)
+        if m.ndim != 1 or m.size < 1:
+            raise InputError(f"masses must have shape (n_bodies,), got {m.shape}")
+        nb = m.size
+        c = as_finite_array("com_local", self.com_local, (nb, 3))
+        inertia = as_finite_array("inertia_local", self.inertia_local, (nb, 3, 3))
         g = as_finite_array("g", self.g, (3,))
         if np.any(m <= 0):
             raise InputError(f"masses must be > 0 kg, got {m}")
         for k, Ik in enumerate(inertia):
             ev = np.linalg.eigvalsh(0.5 * (Ik + Ik.T))
             if not np.allclose(Ik, Ik.T, atol=1e-15) or ev[0] < 0 or ev[0] + ev[1] < ev[2] * (1 - 1e-12):
-                raise InputError(f"inertia_local[{k}] ({BODIES[k]}) must be a symmetric, positive "
+                raise InputError(f"inertia_local[{k}] must be a symmetric, positive "
                                  f"semi-definite inertia obeying the triangle inequality, eigenvalues {ev}")
         for name, a in (("masses", m), ("com_local", c), ("inertia_local", inertia), ("g", g)):
             a.setflags(write=False)
@@ -337,13 +340,13 @@ class _Chain(SerialChain):
     """servelib.kinematics' :class:`~servelib.kinematics.SerialChain` tables (the forward kinematics)
     plus the sums over the chain of the projection (chain order)."""
 
-    sel_prev: np.ndarray     # (n_off + 5, 12): sums giving omega of the frame before each offset / of each body
-    tril: np.ndarray         # (12, 12) lower-triangular ones (cumulative sum over the chain)
-    tril_strict: np.ndarray  # (12, 12) strictly lower (sum over the joints before j)
-    pivot: np.ndarray        # (n_g,): first joint of each group of joints sharing origin and subtree
-    grp: np.ndarray          # (12,): group of each chain joint
-    sub: np.ndarray          # (n_g, 5): body k lies in the subtree moved by group g
-    prev_sel: np.ndarray     # (12 + n_off + 5, 12): [tril_strict; sel_prev]
+    sel_prev: np.ndarray = None     # (n_off + 5, 12): sums giving omega of the frame before each offset / of each body
+    tril: np.ndarray = None         # (12, 12) lower-triangular ones (cumulative sum over the chain)
+    tril_strict: np.ndarray = None  # (12, 12) strictly lower (sum over the joints before j)
+    pivot: np.ndarray = None        # (n_g,): first joint of each group of joints sharing origin and subtree
+    grp: np.ndarray = None          # (12,): group of each chain joint
+    sub: np.ndarray = None          # (n_g, 5): body k lies in the subtree moved by group g
+    prev_sel: np.ndarray = None     # (12 + n_off + 5, 12): [tril_strict; sel_prev]
 
 
 def _chain(model: ChainModel) -> _Chain:
@@ -352,7 +355,7 @@ def _chain(model: ChainModel) -> _Chain:
     if hit is not None and hit[0]() is model:
         return hit[1]
     fk = serial_chain(model)
-    jj = np.arange(N_JOINTS)
+    jj = np.arange(fk.n)
     tril = (jj[:, None] >= jj[None, :]).astype(float)
     tril_strict = (jj[:, None] > jj[None, :]).astype(float)
     # a new group starts at the root, at a joint with an offset, and after a body frame
@@ -409,7 +412,7 @@ def _fk_jacobian(ch: _Chain, s0, c0, eps):
     """
     n = s0.shape[-1]
     Rall, ob, _, _, o = chain_frames(ch, sc=(s0, c0), joints=True, store_all=True)
-    nv = 2 * N_JOINTS
+    nv = 2 * ch.n
     se, ce = np.sin(eps), np.cos(eps)
     sg = ch.sign  # (12, 1)
     buf = np.empty((2, 3, 3, nv, n))
@@ -421,8 +424,8 @@ def _fk_jacobian(ch: _Chain, s0, c0, eps):
     body_at = {int(j): k for k, j in enumerate(ch.fb)}
     off = {int(j) for j in ch.off}
     eye = np.eye(3)[:, :, None]
-    Rv, Ov = [None] * _N_BODIES, [None] * _N_BODIES
-    for j in range(N_JOINTS):
+    Rv, Ov = [None] * ch.nb, [None] * ch.nb
+    for j in range(ch.n):
         a = 2 * j + 2  # active variants 0..a-1
         prev, cur = buf[(j + 1) % 2], buf[j % 2]
         prev[:, :, 2 * j:a] = (Rall[j - 1] if j else eye)[:, :, None]   # new variants start from the centre
@@ -453,7 +456,7 @@ def _exact_block(ch, body_c, qc, qdc, qddc, work=None):
     m, c_loc, I_loc, g = body_c
     Rb, ob, d, axis, o = chain_frames(ch, qc, work=work)  # Rb (5, 3col, 3row, N)
     n = qc.shape[-1]
-    J, nb, n_off, ng = N_JOINTS, _N_BODIES, len(ch.off), len(ch.pivot)
+    J, nb, n_off, ng = ch.n, ch.nb, len(ch.off), len(ch.pivot)
     nd = n_off + nb
     m_sub = (ch.sub @ m[0, :, 0])[:, None]                 # (n_g, 1) mass moved by each group
 
@@ -517,18 +520,21 @@ def _exact_block(ch, body_c, qc, qdc, qddc, work=None):
     return np.einsum("cjn,cxjn->xjn", axis, Mo[:, :, ch.grp], out=buf("tau", 2, J))
 
 
-def _check_joint_array(name, x):
+def _check_joint_array(name, x, nj=N_JOINTS):
     x = as_finite_array(name, x)
     if x.ndim == 1:
         x = x[None, :]
-    if x.ndim != 2 or x.shape[-1] != N_JOINTS:
-        raise InputError(f"{name} must have shape (N, {N_JOINTS}) or ({N_JOINTS},), got {x.shape}")
+    if x.ndim != 2 or x.shape[-1] != nj:
+        raise InputError(f"{name} must have shape (N, {nj}) or ({nj},), got {x.shape}")
     return x
 
 
-def _check_body(body):
+def _check_body(body, model=None):
     if not isinstance(body, BodyParams):
         raise InputError(f"body must be a BodyParams, got {type(body).__name__}")
+    if model is not None and len(body.masses) != len(model.bodies):
+        raise InputError(f"body has {len(body.masses)} bodies but the chain {model.name!r} has "
+                         f"{len(model.bodies)} ({', '.join(model.bodies)})")
 
 
 def _result(tx, method, h=None):
@@ -569,14 +575,14 @@ def inverse_dynamics(model: ChainModel, body: BodyParams, q, qd, qdd) -> Torques
     which share their work arrays with later calls in the same thread); the only Python loop is
     over the 12 joints.
     """
-    _check_body(body)
-    q, qd, qdd = (_check_joint_array(nm, x) for nm, x in (("q", q), ("qd", qd), ("qdd", qdd)))
+    _check_body(body, model)
+    q, qd, qdd = (_check_joint_array(nm, x, model.n_joints) for nm, x in (("q", q), ("qd", qd), ("qdd", qdd)))
     if not q.shape == qd.shape == qdd.shape:
         raise InputError(f"q, qd and qdd must have the same shape, got {q.shape}, {qd.shape}, {qdd.shape}")
     ch = _chain(model)
     bc = _body_consts(body)
     n = q.shape[0]
-    tau_in, tau_g = np.empty((n, N_JOINTS)), np.empty((n, N_JOINTS))
+    tau_in, tau_g = np.empty((n, ch.n)), np.empty((n, ch.n))
     work, starts = thread_work("inverse_dynamics"), blocks(n, CHUNK)  # work arrays shared by the blocks
     for a in starts:  # chain-ordered, samples last, one block at a time
         b = min(n, a + starts.step)
@@ -617,7 +623,8 @@ def inverse_dynamics_paper(model: ChainModel, body: BodyParams, q_of_t, t, h: fl
     ``J_v,k`` columns ``(G(q + eps e_i) - G(q - eps e_i)) / (2 eps)`` and ``J_w,k`` columns
     ``vee((R(q + eps e_i) - R(q - eps e_i)) R^T) / (2 eps)`` (Sec. 5.2). The error is O(h^2).
     """
-    _check_body(body)
+    _check_body(body, model)
+    NJ = model.n_joints
     if not callable(q_of_t):
         raise InputError(f"q_of_t must be a callable t -> q, got {type(q_of_t).__name__}")
     t = as_finite_array("t", t)
@@ -636,14 +643,14 @@ def inverse_dynamics_paper(model: ChainModel, body: BodyParams, q_of_t, t, h: fl
         raise
     except Exception as exc:  # any failure of the caller's q_of_t: report which input failed
         raise InputError(f"q_of_t failed on times t +- h: {exc}") from exc
-    if q3.shape != (3 * n, N_JOINTS):
-        raise InputError(f"q_of_t(t) must return shape (len(t), {N_JOINTS}) (rad), got {q3.shape} for {3 * n} times")
+    if q3.shape != (3 * n, NJ):
+        raise InputError(f"q_of_t(t) must return shape (len(t), {NJ}) (rad), got {q3.shape} for {3 * n} times")
     if not np.all(np.isfinite(q3)):
         raise InputError("q_of_t returned non-finite joint angles")
     ch = _chain(model)
     bc = _body_consts(body)
-    q3 = q3.reshape(3, n, N_JOINTS)
-    tx = np.empty((2, N_JOINTS, n))
+    q3 = q3.reshape(3, n, NJ)
+    tx = np.empty((2, NJ, n))
     blk = PAPER_CHUNK
     for a in range(0, n, blk):
         b = min(n, a + blk)
@@ -660,10 +667,10 @@ def _paper_block(ch, body_c, q3, h, eps):
     n = q3.shape[1]
     S, C = half_angle_sincos(q3.transpose(2, 0, 1)[ch.to_chain])      # (12, 3, N), chain order
     # forward kinematics at t - h and t + h (time differences, Sec. 5.1)
-    Rpm, opm, _, _, _ = chain_frames(ch, sc=(S[:, 0::2].reshape(N_JOINTS, -1), C[:, 0::2].reshape(N_JOINTS, -1)),
+    Rpm, opm, _, _, _ = chain_frames(ch, sc=(S[:, 0::2].reshape(ch.n, -1), C[:, 0::2].reshape(ch.n, -1)),
                                      joints=False)
-    Rpm = Rpm.reshape(_N_BODIES, 3, 3, 2, n)
-    Gpm = (opm + np.einsum("klrn,kl->rkn", Rpm.reshape(_N_BODIES, 3, 3, -1), c_loc)).reshape(3, _N_BODIES, 2, n)
+    Rpm = Rpm.reshape(ch.nb, 3, 3, 2, n)
+    Gpm = (opm + np.einsum("klrn,kl->rkn", Rpm.reshape(ch.nb, 3, 3, -1), c_loc)).reshape(3, ch.nb, 2, n)
     # at t, and +-eps in each joint (Jacobians by central differences, Sec. 5.2)
     Rall, ob, Rv, Ov = _fk_jacobian(ch, np.ascontiguousarray(S[:, 1]), np.ascontiguousarray(C[:, 1]), eps)
     R = Rall[ch.fb]                                                      # (5, 3col, 3row, N)
@@ -673,8 +680,8 @@ def _paper_block(ch, body_c, q3, h, eps):
     # X R^T with X, R in columns: (X R^T)_ij = sum_l X[l, i] R[l, j]
     om = _vee(np.einsum("klin,kljn->ijkn", Rp - Rm, R)) / (2.0 * h)
     al = _vee(np.einsum("klin,kljn->ijkn", Rp - 2.0 * R + Rm, R)) / h**2
-    Jv = np.zeros((3, _N_BODIES, N_JOINTS, n))                           # chain-ordered columns
-    Jw = np.zeros((3, _N_BODIES, N_JOINTS, n))
+    Jv = np.zeros((3, ch.nb, ch.n, n))                           # chain-ordered columns
+    Jw = np.zeros((3, ch.nb, ch.n, n))
     for k, j in enumerate(ch.fb):
         Gv = Ov[k] + np.einsum("lrvn,l->rvn", Rv[k], c_loc[k])
         Jv[:, k, :j + 1] = (Gv[:, 0::2] - Gv[:, 1::2]) / (2.0 * eps)
@@ -702,13 +709,13 @@ def _energy_terms(model: ChainModel, body: BodyParams, q, qd=None):
     from servelib import kinematics as kin  # the module's own public FK and Jacobians (Eqs. 10-12)
 
     st = kin.forward_kinematics(model, q)
-    G = np.stack([kin.body_point_W(st, name, body.com_local[k]) for k, name in enumerate(BODIES)], axis=-2)
+    G = np.stack([kin.body_point_W(st, name, body.com_local[k], model.bodies) for k, name in enumerate(model.bodies)], axis=-2)
     if qd is None:
         return st, G, None, None
     v = np.stack([np.einsum("...ij,...j->...i", kin.point_jacobian(model, st, name, G[..., k, :]), qd)
-                  for k, name in enumerate(BODIES)], axis=-2)
+                  for k, name in enumerate(model.bodies)], axis=-2)
     w = np.stack([np.einsum("...ij,...j->...i", kin.rotational_jacobian(model, st, name), qd)
-                  for name in BODIES], axis=-2)
+                  for name in model.bodies], axis=-2)
     return st, G, v, w
 
 
@@ -800,22 +807,22 @@ def power_balance(model: ChainModel, body: BodyParams, trajectory, t, tau, dt: f
     dt : float
         Difference step, s, in ``(0, 0.01]``.
     """
-    _check_body(body)
+    _check_body(body, model)
     if not callable(trajectory):
         raise InputError(f"trajectory must be a callable t -> (q, qd), got {type(trajectory).__name__}")
     t = as_finite_array("t", t)
     if t.ndim != 1 or t.size < 1:
         raise InputError(f"t must be a non-empty 1-D array of times (s), got shape {t.shape}")
-    tau = _check_joint_array("tau", tau)
-    if tau.shape != (t.size, N_JOINTS):
-        raise InputError(f"tau must have shape ({t.size}, {N_JOINTS}) (one row per time), got {tau.shape}")
+    tau = _check_joint_array("tau", tau, model.n_joints)
+    if tau.shape != (t.size, model.n_joints):
+        raise InputError(f"tau must have shape ({t.size}, {model.n_joints}) (one row per time), got {tau.shape}")
     dt = check_range("dt", dt, 0.0, 0.01, "s", lo_open=True)
     q, qd = (np.asarray(x, float) for x in trajectory(t))
     dE = np.zeros(t.size)
     for k, wk in _D1_STENCIL.items():
         dE += wk * mechanical_energy(model, body, *trajectory(t + k * dt))
     dE /= dt
-    power = np.einsum("ni,ni->n", tau, _check_joint_array("qd", qd))
+    power = np.einsum("ni,ni->n", tau, _check_joint_array("qd", qd, model.n_joints))
     err = float(np.abs(power - dE).max() / max(np.abs(power).max(), np.finfo(float).tiny))
     return PowerBalance(power, dE, float(dt), err)
 
@@ -856,21 +863,21 @@ def mass_matrix(model: ChainModel, body: BodyParams, q) -> np.ndarray:
     ``q``: joint angles (..., 12), rad. ``M`` is symmetric positive definite away from the
     chain's singular postures; ``qd^T M qd / 2`` is the kinetic energy (J) at rates ``qd``.
     """
-    if not isinstance(body, BodyParams):
-        raise InputError(f"body must be a BodyParams, got {type(body).__name__}")
-    q = check_q(q)
+    _check_body(body, model)
+    NJ = model.n_joints
+    q = check_q(q, n=NJ)
     batch = q.shape[:-1]
-    Q = q.reshape(-1, N_JOINTS)
+    Q = q.reshape(-1, NJ)
     ch, n, o, R, ob = _frames(model, Q)
     S = np.concatenate([n, np.cross(o, n)], -1)                     # (N, 12, 6): s_j = [n_j; o_j x n_j]
     IO, _ = _spatial_inertias(body, R, ob)
-    moved = (np.arange(N_JOINTS)[:, None] <= ch.fb[None, :]).astype(float)  # (12, 5): joint j moves body k
+    moved = (np.arange(NJ)[:, None] <= ch.fb[None, :]).astype(float)  # (n_joints, n_bodies): j moves k
     Icomp = np.einsum("jk,nkab->njab", moved, IO)                   # composite inertia of joint j
     F = np.einsum("njab,njb->nja", Icomp, S)                        # F_j = I^c_j s_j
     Mc = np.einsum("nia,nja->nij", S, F)                            # s_i^T I^c_j s_j, valid for i <= j
     Mc = np.triu(Mc) + np.swapaxes(np.triu(Mc, 1), -1, -2)
     P = ch.to_paper
-    return Mc[:, P[:, None], P[None, :]].reshape(batch + (N_JOINTS, N_JOINTS))
+    return Mc[:, P[:, None], P[None, :]].reshape(batch + (NJ, NJ))
 
 
 def body_torque_split(model: ChainModel, body: BodyParams, q, qd, qdd) -> dict:
@@ -895,12 +902,12 @@ def body_torque_split(model: ChainModel, body: BodyParams, q, qd, qdd) -> dict:
         five ``tau`` (and ``tau_in``, ``tau_g``) sum to :func:`inverse_dynamics`' to rounding. Body
         ``k`` contributes only to the joints that move it (zero on the joints distal to it).
     """
-    _check_body(body)
+    _check_body(body, model)
     eps = 1e-3
     total = inverse_dynamics(model, body, q, qd, qdd)
     out = {}
-    for k, name in enumerate(BODIES):
-        sc = np.full(_N_BODIES, eps)
+    for k, name in enumerate(model.bodies):
+        sc = np.full(len(model.bodies), eps)
         sc[k] = 1.0
         bk = dataclasses.replace(body, masses=body.masses * sc, inertia_local=body.inertia_local * sc[:, None, None])
         part = inverse_dynamics(model, bk, q, qd, qdd)

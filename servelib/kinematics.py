@@ -1,4 +1,9 @@
-"""The 12-DOF upper-body chain of Section 2: frames, forward kinematics and geometric Jacobians.
+"""Serial chains described in ``data/chains/``: frames, forward kinematics and geometric Jacobians.
+
+A chain is data (``data/chains/<name>.toml``): its joints in chain order, each with an axis, the
+offset of its origin and, where its frame is a body's frame, that body. The default chain
+``paper12`` is the 12-DOF upper-body chain of Section 2, described below; ``arm14`` is an
+anatomical chain with a separate upper arm and forearm.
 
 The paper composes the chain as rotation products (Sec. 2.3); each factor is a rotation about an
 axis fixed in the frame it acts in, so the chain is a serial tree of twelve revolute joints. Written
@@ -29,9 +34,10 @@ The five rigid bodies of Sec. 5 are the frames after joints 1 (torso), 4 (clavic
 (Eq. 2) reaches its full value theta_3 at the shoulder level, which is all the rigid-body chain
 sees; the torso is rigid in the dynamics.
 
-Angles: radians in every function here; degrees only in ``data/kinematics.toml``.
-Arrays: ``q`` has shape ``(..., 12)`` (paper order theta_1..theta_12); joint-indexed outputs are in
-the same paper order; body-indexed outputs follow :data:`BODIES`.
+Angles: radians in every function here; degrees only in ``data/``.
+Arrays: ``q`` has shape ``(..., n_joints)`` in joint-number order (on ``paper12`` the paper's
+theta_1..theta_12); joint-indexed outputs are in the same order; body-indexed outputs follow the
+chain's :attr:`ChainModel.bodies`.
 
 One forward kinematics serves the package: :func:`chain_frames` evaluates the recursion in an
 internal layout (chain order, samples on the last axis, rotations by columns) with one numpy pass
@@ -42,6 +48,7 @@ public layout above; :mod:`servelib.dynamics` uses :func:`chain_frames` directly
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import weakref
 from dataclasses import dataclass
@@ -49,14 +56,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from servelib.errors import DataFileError, InputError, as_finite_array
-from servelib.params import DataFile, load
+from servelib.params import DataFile, data_dir, load
 
+#: The paper's chain ``paper12`` (``data/chains/paper12.toml``): its joint count, bodies, chain
+#: order (paper numbers, root to tip: the order of the paper's products) and the joint (paper number)
+#: whose frame is each body's frame. A :class:`ChainModel` carries its own; these describe the
+#: default chain.
 N_JOINTS = 12
 BODIES = ("torso", "clavicle", "arm", "hand", "racket")
-#: Chain order of the joints (paper numbers), root to tip: the order of the paper's products.
 CHAIN_ORDER = (3, 2, 1, 5, 4, 6, 7, 8, 10, 9, 11, 12)
-#: The joint (paper number) whose frame is each body's frame.
 BODY_FRAME_JOINT = {"torso": 1, "clavicle": 4, "arm": 8, "hand": 9, "racket": 12}
+POINTS = ("hip", "sternum", "shoulder", "wrist", "grip")
+#: The chain ``servelib reproduce`` runs (the paper's).
+DEFAULT_CHAIN = "paper12"
 
 _EX, _EY, _EZ = np.eye(3)
 
@@ -99,15 +111,18 @@ class Joint:
     Attributes
     ----------
     number : int
-        Paper number 1..12 (``q[..., number - 1]`` is its angle, rad).
+        Joint number, 1-based (``q[..., number - 1]`` is its angle, rad); the paper's theta index
+        on ``paper12``.
     parent : int
-        Chain position of the parent joint, ``-1`` for the hip (world-aligned, at ``r_hip``).
+        Chain position of the parent joint, ``-1`` for the root (world-aligned, at ``r_hip``).
     p0 : ndarray (3,)
         Offset of this joint's origin in the parent frame, m.
     R0 : ndarray (3, 3)
         Fixed pre-rotation in the parent frame.
     axis : ndarray (3,)
         Unit rotation axis in the frame ``R_parent R0`` (equal in the child frame).
+    label : str
+        Human-readable name (figures, recordings, exports).
     """
 
     number: int
@@ -115,27 +130,41 @@ class Joint:
     p0: np.ndarray
     R0: np.ndarray
     axis: np.ndarray
+    label: str = ""
 
 
 @dataclass(frozen=True)
 class ChainModel:
-    """Fixed parameters of the chain (no state). Build with :meth:`from_data`.
+    """Fixed parameters of a serial chain (no state). Build with :meth:`from_data`.
 
     Attributes
     ----------
     joints : tuple of Joint
-        In :data:`CHAIN_ORDER`.
+        In chain order (root to tip).
     r_hip_B : ndarray (3,)
-        Hip position in the body frame (origin on the ground below the hip), m.
+        Root (hip) position in the body frame (origin on the ground below the hip), m.
     server_position_C : ndarray (3,)
         Body-frame origin in the court frame, m.
     lengths : dict
-        ``torso, clavicle, distal_arm, hand, racket`` in m.
+        Segment lengths by name, m (``data/chains/<name>.toml`` says which file holds them).
     palm, thumb : ndarray (3,)
-        Palm normal and thumb direction in the hand frame; also the racket's local face normal
-        and heading.
+        Racket-face normal and racket heading in the racket's (tip body's) frame at zero grip
+        angles: the palm normal and thumb direction of the hand.
     convention : str
-        Name of the convention set in ``data/kinematics.toml``.
+        Name of the convention set in ``data/kinematics.toml`` (``paper12``) or ``"chain"``.
+    name : str
+        Chain name (``data/chains/<name>.toml``).
+    bodies : tuple of str
+        The rigid bodies, root to tip; the last carries the racket head.
+    points : tuple of str
+        The name of each body's frame origin (drawing, recordings).
+    chain_order : tuple of int
+        Joint numbers in chain order.
+    body_frame_joint : dict
+        Body name -> number of the joint whose frame is the body's frame.
+    head_length : str
+        The length (of ``lengths``) from the tip body's origin to the racket-head centre, along
+        ``thumb``.
     """
 
     joints: tuple
@@ -145,63 +174,158 @@ class ChainModel:
     palm: np.ndarray
     thumb: np.ndarray
     convention: str
+    name: str = DEFAULT_CHAIN
+    bodies: tuple = BODIES
+    points: tuple = POINTS
+    chain_order: tuple = CHAIN_ORDER
+    body_frame_joint: dict = dataclasses.field(default_factory=lambda: dict(BODY_FRAME_JOINT))
+    head_length: str = "racket"
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints (the length of ``q``'s last axis)."""
+        return len(self.joints)
+
+    @property
+    def labels(self) -> tuple:
+        """Joint labels in ``q`` order (joint number 1, 2, ...)."""
+        by_number = {jt.number: jt.label for jt in self.joints}
+        return tuple(by_number[n] for n in range(1, self.n_joints + 1))
 
     @property
     def head_local(self) -> np.ndarray:
         """Racket-head centre in the racket frame, m: ``L_rkt`` along the heading (Eq. 10)."""
-        return self.lengths["racket"] * self.thumb
+        return self.lengths[self.head_length] * self.thumb
 
     def chain_index(self, number: int) -> int:
-        """Chain position of the joint with paper ``number``."""
-        return CHAIN_ORDER.index(number)
+        """Chain position of the joint with ``number``."""
+        return self.chain_order.index(number)
 
     def support(self, body: str) -> np.ndarray:
-        """Boolean mask (12,), paper order: the joints that move ``body`` (its ancestors)."""
-        if body not in BODY_FRAME_JOINT:
-            raise InputError(f"body must be one of {BODIES}, got {body!r}")
-        mask = np.zeros(N_JOINTS, dtype=bool)
-        j = self.chain_index(BODY_FRAME_JOINT[body])
+        """Boolean mask (n_joints,), ``q`` order: the joints that move ``body`` (its ancestors)."""
+        if body not in self.body_frame_joint:
+            raise InputError(f"body must be one of {self.bodies}, got {body!r}")
+        mask = np.zeros(self.n_joints, dtype=bool)
+        j = self.chain_index(self.body_frame_joint[body])
         while j >= 0:
             mask[self.joints[j].number - 1] = True
             j = self.joints[j].parent
         return mask
 
     @classmethod
-    def from_data(cls, convention: str | None = None, data: DataFile | None = None) -> "ChainModel":
-        """Build the chain from ``data/kinematics.toml`` with the named convention set."""
+    def from_data(cls, convention: str | None = None, data: DataFile | None = None,
+                  chain: str | None = None) -> "ChainModel":
+        """Build the chain ``chain`` (``data/chains/<chain>.toml``, default ``paper12``).
+
+        ``paper12`` takes its lengths, hip height and frames from ``data/kinematics.toml`` (or
+        ``data``) and its axis symbols from the named convention set; a chain whose
+        ``chain.lengths`` is ``"own"`` holds its lengths, hip height and axes itself.
+        """
+        chain = chain or DEFAULT_CHAIN
+        spec = load_chain(chain)
         d = data if data is not None else load("kinematics")
-        names = sorted({k.split(".")[1] for k in d.keys("convention.")})
-        convention = convention or d.string("default.convention", tuple(names))
-        if convention not in names:
-            raise InputError(f"convention must be one of {names}, got {convention!r}")
-        c = f"convention.{convention}."
-        L = {k: d.number(f"lengths.{k}", "m", 0.0, 2.0, lo_open=True)
-             for k in ("torso", "clavicle", "distal_arm", "hand", "racket")}
-        hinge = _unit(d.array(c + "elbow_hinge", "1", (3,), -1, 1), d.path.name, c + "elbow_hinge")
-        palm = _unit(d.array(c + "palm", "1", (3,), -1, 1), d.path.name, c + "palm")
-        thumb = _unit(d.array(c + "thumb", "1", (3,), -1, 1), d.path.name, c + "thumb")
+        fr = _ro(d.array("frames.server_position", "m", (3,), -20.0, 20.0))
+        if spec.string("chain.lengths", ("kinematics", "own")) == "kinematics":
+            names = sorted({k.split(".")[1] for k in d.keys("convention.")})
+            convention = convention or d.string("default.convention", tuple(names))
+            if convention not in names:
+                raise InputError(f"convention must be one of {names}, got {convention!r}")
+            c = f"convention.{convention}."
+            src, lengths_table, hip_key = d, "lengths.", "lengths.hip_height"
+            symbols = {k: _unit(d.array(c + k, "1", (3,), -1, 1), d.path.name, c + k)
+                       for k in ("elbow_hinge", "palm", "thumb")}
+            angles = {"elbow_straight": np.deg2rad(d.number(c + "elbow_straight", "deg", -360.0, 360.0))}
+        else:
+            if convention not in (None, "chain"):
+                raise InputError(f"chain {chain!r} has its own axes; convention must be None, got {convention!r}")
+            convention, src, lengths_table, hip_key = "chain", spec, "lengths.", "lengths.hip_height"
+            symbols = {k.split(".", 1)[1]: _unit(spec.array(k, "1", (3,), -1, 1), spec.path.name, k)
+                       for k in spec.keys("axes.")}
+            angles = {}
+        L = {k.split(".", 1)[1]: src.number(k, "m", 0.0, 2.0, lo_open=True)
+             for k in src.keys(lengths_table) if k != hip_key}
+        palm, thumb = (_axis_symbol(spec.string(f"chain.{k}"), symbols, spec, f"chain.{k}")
+                       for k in ("face_normal", "heading"))
         if abs(palm @ thumb) > 1e-12:
-            raise DataFileError(f"{d.path.name}: {c}palm and {c}thumb must be orthogonal "
-                                f"(|palm . thumb| <= 1e-12), got palm . thumb = {palm @ thumb:g}")
-        straight = np.deg2rad(d.number(c + "elbow_straight", "deg", -360.0, 360.0))
-        I3, z3 = np.eye(3), np.zeros(3)
-        spec = {  # number: (parent number or None, p0, R0, axis)
-            3: (None, z3, I3, _EZ), 2: (3, z3, I3, _EX), 1: (2, z3, I3, _EY),
-            5: (1, L["torso"] * _EZ, I3, _EZ), 4: (5, z3, I3, -_EY),
-            6: (4, L["clavicle"] * _EX, I3, _EX),
-            7: (6, z3, rodrigues(hinge, -straight), hinge), 8: (7, z3, I3, _EX),
-            10: (8, L["distal_arm"] * _EX, I3, _EZ), 9: (10, z3, I3, _EY),
-            11: (9, L["hand"] * _EX, I3, palm), 12: (11, z3, I3, thumb),
-        }
-        joints = []
-        for n in CHAIN_ORDER:
-            parent, p0, R0, axis = spec[n]
-            joints.append(Joint(n, -1 if parent is None else CHAIN_ORDER.index(parent),
-                                _ro(p0), _ro(R0), _ro(axis)))
-        hip = d.number("lengths.hip_height", "m", 0.0, 2.5, lo_open=True)
-        return cls(tuple(joints), _ro(hip * _EZ),
-                   _ro(d.array("frames.server_position", "m", (3,), -20.0, 20.0)),
-                   L, _ro(palm), _ro(thumb), convention)
+            raise DataFileError(f"{spec.path.name}: chain.face_normal and chain.heading must be orthogonal "
+                                f"(|n . v| <= 1e-12), got {palm @ thumb:g}")
+        head_length = spec.string("chain.head_length")
+        if head_length not in L:
+            raise DataFileError(f"{spec.path.name}: chain.head_length = {head_length!r} is not one of the "
+                                f"lengths {sorted(L)}")
+        joints, bodies = _chain_joints(spec, L, symbols, angles)
+        body_names = tuple(spec.entries["chain.bodies"].value)
+        frame_of = {b: n for n, b in bodies.items()}
+        if sorted(frame_of) != sorted(body_names) or len(frame_of) != len(bodies):
+            raise DataFileError(f"{spec.path.name}: each of chain.bodies {body_names} must be the body of "
+                                f"exactly one joint, got {bodies}")
+        order = tuple(jt.number for jt in joints)
+        if [frame_of[b] for b in body_names] != sorted(frame_of.values(), key=order.index):
+            raise DataFileError(f"{spec.path.name}: chain.bodies must be listed root to tip")
+        if joints[-1].number != frame_of[body_names[-1]]:
+            raise DataFileError(f"{spec.path.name}: the last joint must carry the last body (the racket)")
+        points = tuple(spec.entries["chain.points"].value)
+        if len(points) != len(body_names):
+            raise DataFileError(f"{spec.path.name}: chain.points must name one point per body")
+        hip = src.number(hip_key, "m", 0.0, 2.5, lo_open=True)
+        return cls(tuple(joints), _ro(hip * _EZ), fr, L, _ro(palm), _ro(thumb), convention,
+                   name=chain, bodies=body_names, points=points, chain_order=order,
+                   body_frame_joint=frame_of, head_length=head_length)
+
+
+def load_chain(name: str) -> DataFile:
+    """The chain file ``data/chains/<name>.toml``, or :class:`InputError` naming the chains there."""
+    names = chain_names()
+    if name not in names:
+        raise InputError(f"chain must be one of {names}, got {name!r}")
+    return load(f"chains/{name}")
+
+
+def chain_names() -> tuple:
+    """The chains described in ``data/chains/`` (file stems, sorted)."""
+    return tuple(sorted(p.stem for p in (data_dir() / "chains").glob("*.toml")))
+
+
+_COORD_AXES = {f"{s}{a}": (1.0 if s == "+" else -1.0) * e
+               for s in "+-" for a, e in zip("xyz", np.eye(3))}
+
+
+def _axis_symbol(name: str, symbols: dict, spec: DataFile, key: str) -> np.ndarray:
+    if name in _COORD_AXES:
+        return _COORD_AXES[name].copy()
+    if name in symbols:
+        return np.array(symbols[name], float)
+    raise DataFileError(f"{spec.path.name}: {key} = {name!r} is not an axis; expected one of "
+                        f"{sorted(_COORD_AXES)} or {sorted(symbols)}")
+
+
+def _chain_joints(spec: DataFile, L: dict, symbols: dict, angles: dict):
+    """The serial joints of a chain file in file (chain) order, and ``{joint number: body}``."""
+    numbers = list(dict.fromkeys(int(k.split(".")[1]) for k in spec.keys("joint.")))
+    if sorted(numbers) != list(range(1, len(numbers) + 1)):
+        raise DataFileError(f"{spec.path.name}: joints must be numbered 1..{len(numbers)}, got {numbers}")
+    joints, bodies = [], {}
+    for j, n in enumerate(numbers):
+        k = f"joint.{n}."
+        axis = _axis_symbol(spec.string(k + "axis"), symbols, spec, k + "axis")
+        p0 = np.zeros(3)
+        if k + "offset" in spec:
+            off = spec.entries[k + "offset"].value
+            if not (isinstance(off, list) and len(off) == 2 and off[0] in L):
+                raise DataFileError(f"{spec.path.name}: {k}offset must be [length name, axis] with a length "
+                                    f"of {sorted(L)}, got {off!r}")
+            p0 = L[off[0]] * _axis_symbol(off[1], {}, spec, k + "offset")
+        R0 = np.eye(3)
+        if k + "pre_rotation" in spec:
+            pr = spec.entries[k + "pre_rotation"].value
+            if not (isinstance(pr, list) and len(pr) == 3 and pr[1] in angles):
+                raise DataFileError(f"{spec.path.name}: {k}pre_rotation must be [axis, angle name, factor] "
+                                    f"with an angle of {sorted(angles)}, got {pr!r}")
+            R0 = rodrigues(_axis_symbol(pr[0], symbols, spec, k + "pre_rotation"), float(pr[2]) * angles[pr[1]])
+        if k + "body" in spec:
+            bodies[n] = spec.string(k + "body")
+        joints.append(Joint(n, j - 1, _ro(p0), _ro(R0), _ro(axis), spec.string(k + "label")))
+    return joints, bodies
 
 
 def _unit(v, fname, key):
@@ -237,7 +361,7 @@ class ChainState:
     R_joint : (..., 12, 3, 3) frame after each joint, paper order.
     o_joint : (..., 12, 3) origin of each joint (a point on its axis), m.
     axis_W : (..., 12, 3) each joint's unit axis in the world (body) frame; ``n_i`` of Eq. 12.
-    R_body : (..., 5, 3, 3) rotation body -> world of :data:`BODIES`.
+    R_body : (..., n_bodies, 3, 3) rotation body -> world of the chain's bodies.
     o_body : (..., 5, 3) body-frame origins: hip, sternal notch, shoulder, wrist, grip, m.
     r_head_W : (..., 3) racket-head centre, m (Eq. 10).
     v_rkt_W : (..., 3) racket heading (unit, Eq. 8).
@@ -253,19 +377,22 @@ class ChainState:
     r_head_W: np.ndarray
     v_rkt_W: np.ndarray
     n_rkt_W: np.ndarray
+    point_names: tuple = POINTS
 
     def points(self) -> dict:
-        """Named chain points for drawing: hip, sternum, shoulder, wrist, grip, head (..., 3), m."""
+        """Named chain points for drawing, root to tip: each body's origin (``paper12``: hip,
+        sternum, shoulder, wrist, grip) and the racket head, each (..., 3), m."""
         o = self.o_body
-        return {"hip": o[..., 0, :], "sternum": o[..., 1, :], "shoulder": o[..., 2, :],
-                "wrist": o[..., 3, :], "grip": o[..., 4, :], "head": self.r_head_W}
+        out = {name: o[..., k, :] for k, name in enumerate(self.point_names)}
+        out["head"] = self.r_head_W
+        return out
 
 
-def check_q(q, name: str = "q") -> np.ndarray:
-    """``q`` as a finite float array of shape ``(..., 12)`` (rad), or :class:`InputError`."""
+def check_q(q, name: str = "q", n: int = N_JOINTS) -> np.ndarray:
+    """``q`` as a finite float array of shape ``(..., n)`` (rad), or :class:`InputError`."""
     q = as_finite_array(name, q)
-    if q.ndim == 0 or q.shape[-1] != N_JOINTS:
-        raise InputError(f"{name} must have shape (..., {N_JOINTS}) (joint angles in rad), got {q.shape}")
+    if q.ndim == 0 or q.shape[-1] != n:
+        raise InputError(f"{name} must have shape (..., {n}) (joint angles in rad), got {q.shape}")
     return q
 
 
@@ -278,10 +405,12 @@ SMALL_N = 256
 
 @dataclass(frozen=True)
 class SerialChain:
-    """Constant tables of a :class:`ChainModel` for :func:`chain_frames` (chain order, 0..11).
+    """Constant tables of a :class:`ChainModel` for :func:`chain_frames` (chain order, 0..n-1).
 
     Attributes
     ----------
+    n, nb : int
+        Number of joints and of bodies.
     R0 : tuple
         Per joint: the (3, 3) pre-rotation ``R0``, or ``None`` for the identity.
     coord : tuple
@@ -336,6 +465,8 @@ class SerialChain:
     pair_sign: np.ndarray
     flat_R: np.ndarray
     body_R: np.ndarray
+    n: int = N_JOINTS
+    nb: int = len(BODIES)
 
 
 _SERIAL: dict = {}
@@ -349,8 +480,9 @@ def serial_chain(model: ChainModel) -> SerialChain:
     if hit is not None and hit[0]() is model:
         return hit[1]
     joints = model.joints
-    if len(joints) != N_JOINTS or any(jt.parent != j - 1 for j, jt in enumerate(joints)):
-        raise InputError("model.joints must form a serial chain of 12 joints (parent = previous joint)")
+    N = len(joints)
+    if any(jt.parent != j - 1 for j, jt in enumerate(joints)):
+        raise InputError("model.joints must form a serial chain (parent = previous joint)")
     axis = np.array([jt.axis for jt in joints], float)
     R0s, coords, Ks, signs = [], [], [], []
     for jt, a in zip(joints, axis):
@@ -367,12 +499,13 @@ def serial_chain(model: ChainModel) -> SerialChain:
             Ks.append((K, K @ K))
             signs.append(1.0)
     p0 = np.array([jt.p0 for jt in joints], float)
-    off = np.array([j for j in range(1, N_JOINTS) if np.any(p0[j] != 0.0)], int)
-    fb = np.array([CHAIN_ORDER.index(BODY_FRAME_JOINT[b]) for b in BODIES])
-    jj = np.arange(N_JOINTS)
-    cj = [j for j in range(N_JOINTS) if coords[j] is not None]
-    to_paper = np.array([CHAIN_ORDER.index(n) for n in range(1, N_JOINTS + 1)])
-    i, r, c = np.meshgrid(np.arange(N_JOINTS), np.arange(3), np.arange(3), indexing="ij")
+    off = np.array([j for j in range(1, N) if np.any(p0[j] != 0.0)], int)
+    order = list(model.chain_order)
+    fb = np.array([order.index(model.body_frame_joint[b]) for b in model.bodies])
+    jj = np.arange(N)
+    cj = [j for j in range(N) if coords[j] is not None]
+    to_paper = np.array([order.index(n) for n in range(1, N + 1)])
+    i, r, c = np.meshgrid(np.arange(N), np.arange(3), np.arange(3), indexing="ij")
     pair = tuple(None if co is None else slice(min(co[1:3]), max(co[1:3]) + 1, abs(co[2] - co[1]))
                  for co in coords)
     pair_sign = np.array([[0.0, 0.0] if co is None else co[3] * _PAIR_SIGN[co[1] < co[2]] for co in coords])
@@ -384,7 +517,8 @@ def serial_chain(model: ChainModel) -> SerialChain:
         off=off, off_cum=(jj[:, None] >= off[None, :]).astype(float), fb=fb,
         body_off=(off[None, :] <= fb[:, None]).astype(float),
         coord_idx=(np.array(cj, int),) + tuple(np.array([coords[j][i] for j in cj], int) for i in range(3)),
-        pair=pair, pair_sign=pair_sign, flat_R=(to_paper[i] * 9 + c * 3 + r).ravel(), body_R=(fb[:, None, None] * 9 + c[0] * 3 + r[0]).ravel())
+        pair=pair, pair_sign=pair_sign, flat_R=(to_paper[i] * 9 + c * 3 + r).ravel(),
+        body_R=(fb[:, None, None] * 9 + c[0] * 3 + r[0]).ravel(), n=N, nb=len(fb))
     _SERIAL[key] = (weakref.ref(model), ch)
     return ch
 
@@ -529,17 +663,17 @@ def chain_frames(ch: SerialChain, qc=None, sc=None, joints=True, store_all=False
     # sin q_j times the factors of the two turned columns (axis signs included; a general axis has
     # sign 1 and uses s itself)
     s2 = np.multiply(ch.pair_sign[:, :, None, None], s[:, None, None, :],
-                     out=work_array(work, "fk.s2", (N_JOINTS, 2, 1, n)))
-    Rall = work_array(work, "fk.Rall", (N_JOINTS, 3, 3, n)) if store_all else None
-    Rb = work_array(work, "fk.Rb", (len(BODIES), 3, 3, n))
+                     out=work_array(work, "fk.s2", (ch.n, 2, 1, n)))
+    Rall = work_array(work, "fk.Rall", (ch.n, 3, 3, n)) if store_all else None
+    Rb = work_array(work, "fk.Rb", (ch.nb, 3, 3, n))
     roll = work_array(work, "fk.roll", (2, 3, 3, n))
-    axis = work_array(work, "fk.axis", (3, N_JOINTS, n)) if joints else None
+    axis = work_array(work, "fk.axis", (3, ch.n, n)) if joints else None
     d = work_array(work, "fk.d", (3, len(ch.off), n))
     tmp = work_array(work, "fk.tmp", (2, 3, n))
     body_at = {int(j): k for k, j in enumerate(ch.fb)}
     off_at = {int(j): i for i, j in enumerate(ch.off)}
     Rp = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, n))
-    for j in range(N_JOINTS):
+    for j in range(ch.n):
         if j in off_at:
             joint_offset(ch.p0[j], Rp, d[:, off_at[j]])
         if store_all:
@@ -550,11 +684,11 @@ def chain_frames(ch: SerialChain, qc=None, sc=None, joints=True, store_all=False
         Rp = out
     if store_all:
         Rb = Rall
-    ob = np.matmul(ch.body_off, d, out=work_array(work, "fk.ob", (3, len(BODIES), n)))
+    ob = np.matmul(ch.body_off, d, out=work_array(work, "fk.ob", (3, ch.nb, n)))
     ob += ch.o_root
     o = None
     if joints:
-        o = np.matmul(ch.off_cum, d, out=work_array(work, "fk.o", (3, N_JOINTS, n)))
+        o = np.matmul(ch.off_cum, d, out=work_array(work, "fk.o", (3, ch.n, n)))
         o += ch.o_root
     return Rb, ob, d, axis, o
 
@@ -563,7 +697,7 @@ def _chain_frames_small(ch: SerialChain, s, c, joints, store_all):
     """:func:`chain_frames` for few samples: all local rotations ``R0_j Rot(a_j, q_j)`` at once,
     then one batched 3x3 product per joint."""
     n = s.shape[-1]
-    L = np.zeros((N_JOINTS, 3, 3, n))
+    L = np.zeros((ch.n, 3, 3, n))
     jc, kc, lc, mc = ch.coord_idx
     if jc.size:  # Rot(e_k, q): e_l -> c e_l + s e_m, e_m -> -s e_l + c e_m
         L[jc, kc, kc] = 1.0
@@ -571,22 +705,22 @@ def _chain_frames_small(ch: SerialChain, s, c, joints, store_all):
         L[jc, mc, mc] = c[jc]
         L[jc, mc, lc] = s[jc]
         L[jc, lc, mc] = -s[jc]
-    for j in range(N_JOINTS):
+    for j in range(ch.n):
         if ch.coord[j] is None:
             K, K2 = ch.K[j]
             L[j] = np.eye(3)[..., None] + K[..., None] * s[j] + K2[..., None] * (1.0 - c[j])
         if ch.R0[j] is not None:
             L[j] = np.einsum("ij,jkn->ikn", ch.R0[j], L[j])
-    R = np.empty((N_JOINTS, 3, 3, n))
+    R = np.empty((ch.n, 3, 3, n))
     R[0] = L[0].transpose(1, 0, 2)
-    for j in range(1, N_JOINTS):  # by columns: Rc_j = L_j^T Rc_{j-1}
+    for j in range(1, ch.n):  # by columns: Rc_j = L_j^T Rc_{j-1}
         np.einsum("mln,mrn->lrn", L[j], R[j - 1], out=R[j])
     d = np.einsum("jlrn,jl->rjn", R[ch.off - 1], ch.p0[ch.off])
     ob = ch.o_root + np.matmul(ch.body_off, d)
     axis = o = None
     if joints:
-        if jc.size == N_JOINTS:  # coordinate axes: n_j = sign_j (column k_j of R_j), a gather
-            axis = np.multiply(R[jc, kc].transpose(1, 0, 2), ch.sign, out=np.empty((3, N_JOINTS, n)))
+        if jc.size == ch.n:  # coordinate axes: n_j = sign_j (column k_j of R_j), a gather
+            axis = np.multiply(R[jc, kc].transpose(1, 0, 2), ch.sign, out=np.empty((3, ch.n, n)))
         else:
             axis = np.einsum("jlrn,jl->rjn", R, ch.axis)
         o = ch.o_root + np.matmul(ch.off_cum, d)
@@ -594,7 +728,7 @@ def _chain_frames_small(ch: SerialChain, s, c, joints, store_all):
 
 
 def forward_kinematics(model: ChainModel, q) -> ChainState:
-    """Frames, joint axes and racket state for joint angles ``q`` (rad, ``(..., 12)``).
+    """Frames, joint axes and racket state for joint angles ``q`` (rad, ``(..., n_joints)``).
 
     Evaluates the compositions of Sec. 2.3 (Eqs. 1-9) in their serial form and the position sum
     (Eq. 10) with :func:`chain_frames`, batched over the leading axes of ``q`` (in blocks of
@@ -602,20 +736,21 @@ def forward_kinematics(model: ChainModel, q) -> ChainState:
     head, heading and face normal are ``r_head = o_grip + R_rkt (L_rkt d_thumb)``,
     ``v_rkt = R_rkt d_thumb`` and ``n_rkt = R_rkt n_palm`` (Eqs. 8-10).
     """
-    q = check_q(q)
+    NJ = model.n_joints
+    q = check_q(q, n=NJ)
     batch = q.shape[:-1]
-    Q = q.reshape(-1, N_JOINTS)
+    Q = q.reshape(-1, NJ)
     n = Q.shape[0]
     ch = serial_chain(model)
-    nb = len(BODIES)
-    R_joint, o_joint, axis_W = np.empty((n, N_JOINTS, 3, 3)), np.empty((n, N_JOINTS, 3)), np.empty((n, N_JOINTS, 3))
+    nb = len(model.bodies)
+    R_joint, o_joint, axis_W = np.empty((n, NJ, 3, 3)), np.empty((n, NJ, 3)), np.empty((n, NJ, 3))
     R_body, o_body = np.empty((n, nb, 3, 3)), np.empty((n, nb, 3))
     R_joint_2, R_body_2 = R_joint.reshape(n, -1), R_body.reshape(n, -1)
     work, starts = thread_work("forward_kinematics"), blocks(n, BLOCK)
     for a in starts:
         b = min(n, a + starts.step)
         Rc, ob, _, axis, o = chain_frames(ch, Q[a:b].T[ch.to_chain], store_all=True, work=work)
-        Rc2 = Rc.reshape(N_JOINTS * 9, b - a)
+        Rc2 = Rc.reshape(NJ * 9, b - a)
         R_joint_2[a:b] = Rc2[ch.flat_R].T             # columns, chain order -> (row, col), paper order
         R_body_2[a:b] = Rc2[ch.body_R].T
         o_joint[a:b] = o[:, ch.to_paper].T
@@ -623,22 +758,24 @@ def forward_kinematics(model: ChainModel, q) -> ChainState:
         o_body[a:b] = ob.T
     # R_rkt (L_rkt d_thumb, d_thumb, n_palm): one (3N, 3) x (3, 3) product
     local = np.stack([model.head_local, model.thumb, model.palm], -1)
-    rkt = (R_body[:, BODIES.index("racket")].reshape(-1, 3) @ local).reshape(n, 3, 3)
-    r_head = o_body[:, BODIES.index("racket")] + rkt[..., 0]
-    return ChainState(q=q, R_joint=R_joint.reshape(batch + (N_JOINTS, 3, 3)),
-                      o_joint=o_joint.reshape(batch + (N_JOINTS, 3)),
-                      axis_W=axis_W.reshape(batch + (N_JOINTS, 3)),
+    rkt = (R_body[:, -1].reshape(-1, 3) @ local).reshape(n, 3, 3)
+    r_head = o_body[:, -1] + rkt[..., 0]
+    return ChainState(q=q, R_joint=R_joint.reshape(batch + (NJ, 3, 3)),
+                      o_joint=o_joint.reshape(batch + (NJ, 3)),
+                      axis_W=axis_W.reshape(batch + (NJ, 3)),
                       R_body=R_body.reshape(batch + (nb, 3, 3)), o_body=o_body.reshape(batch + (nb, 3)),
                       r_head_W=r_head.reshape(batch + (3,)),
                       v_rkt_W=np.ascontiguousarray(rkt[..., 1]).reshape(batch + (3,)),
-                      n_rkt_W=np.ascontiguousarray(rkt[..., 2]).reshape(batch + (3,)))
+                      n_rkt_W=np.ascontiguousarray(rkt[..., 2]).reshape(batch + (3,)),
+                      point_names=model.points)
 
 
-def body_point_W(state: ChainState, body: str, p_local) -> np.ndarray:
-    """World position (m) of the point ``p_local`` (m, body frame) fixed in ``body``."""
-    k = BODIES.index(body) if body in BODIES else None
+def body_point_W(state: ChainState, body: str, p_local, bodies: tuple = BODIES) -> np.ndarray:
+    """World position (m) of the point ``p_local`` (m, body frame) fixed in ``body`` (one of
+    ``bodies``, the chain's :attr:`ChainModel.bodies`)."""
+    k = bodies.index(body) if body in bodies else None
     if k is None:
-        raise InputError(f"body must be one of {BODIES}, got {body!r}")
+        raise InputError(f"body must be one of {bodies}, got {body!r}")
     return state.o_body[..., k, :] + state.R_body[..., k, :, :] @ np.asarray(p_local, dtype=float)
 
 

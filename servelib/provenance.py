@@ -11,7 +11,8 @@ computed from, not where a checkout happens to stand:
   sorted, each as ``path NUL size NUL bytes``).
 * ``data`` - the data folder: ``source`` (``"repository"`` for the committed ``data/``, or
   ``"SERVELIB_DATA"``), ``committed`` (false for a ``SERVELIB_DATA`` folder), ``sha256`` over its
-  ``*.toml`` files (same recipe) and ``files`` (their names). No absolute path is recorded.
+  ``**/*.toml`` files (same recipe; the chains of ``chains/`` included) and ``files`` (their
+  names). No absolute path is recorded.
 * ``packages`` - versions of :data:`PACKAGES`; ``python`` - the interpreter version.
 * ``command`` - the command line (program without its folder), or the canonical
   ``servelib reproduce --mode M --serve S`` that :mod:`servelib.artifacts` passes (output folders
@@ -67,7 +68,7 @@ def data_identity() -> dict:
 
     folder = data_dir()
     external = bool(os.environ.get("SERVELIB_DATA"))
-    digest, names = tree_digest(folder, "*.toml")
+    digest, names = tree_digest(folder, "**/*.toml")
     return {"source": "SERVELIB_DATA" if external else "repository", "committed": not external,
             "sha256": digest, "files": names}
 

@@ -10,12 +10,14 @@ from servelib.params import data_dir
 
 @pytest.fixture
 def data_copy(tmp_path, monkeypatch):
-    """A copy of every ``data/*.toml`` in a temporary folder that servelib reads instead
+    """A copy of every ``data/**/*.toml`` in a temporary folder that servelib reads instead
     (``SERVELIB_DATA``), so a test can corrupt one file; returns the folder."""
     folder = tmp_path / "data"
     folder.mkdir()
-    for p in data_dir().glob("*.toml"):
-        shutil.copy(p, folder / p.name)
+    for p in data_dir().rglob("*.toml"):
+        dest = folder / p.relative_to(data_dir())
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(p, dest)
     monkeypatch.setenv("SERVELIB_DATA", str(folder))
     return folder
 

@@ -56,7 +56,8 @@ def sample(state: ChainState, index=()) -> ChainState:
     batch = state.q.shape[:-1]
     if len(idx) != len(batch):
         raise InputError(f"index must address all {len(batch)} batch axes of the state {batch}, got {index!r}")
-    return ChainState(**{k: getattr(state, k)[idx] for k in state.__dataclass_fields__})
+    return ChainState(**{k: getattr(state, k)[idx] for k in state.__dataclass_fields__ if k != "point_names"},
+                      point_names=state.point_names)
 
 
 def set_equal_3d(ax, points, pad: float = 0.1, *, cube: bool = True, zoom: float = 1.0,
