@@ -55,7 +55,8 @@ from scipy.optimize import minimize
 
 from servelib.errors import InputError, SolverError, as_finite_array, check_range
 from servelib.impact import ImpactParams, RacketAtImpact, racket_from_ball
-from servelib.kinematics import N_JOINTS, ChainModel, check_q, forward_kinematics, head_jacobian, perp_basis, to_body
+from servelib.kinematics import (DEFAULT_CHAIN, N_JOINTS, ChainModel, check_q, forward_kinematics, head_jacobian,
+                                 load_chain, perp_basis, to_body)
 from servelib.params import load
 
 HIP_MODES = ("free", "fixed")
@@ -137,24 +138,28 @@ class IKParams:
     seed: int
 
     def __post_init__(self):
+        q_ref = as_finite_array("q_ref", self.q_ref)
+        if q_ref.ndim != 1 or q_ref.size < 1:
+            raise InputError(f"q_ref must have shape (n_joints,) (rad), got {q_ref.shape}")
+        n = q_ref.size
         for name in ("q_ref", "weights", "lower", "upper"):
-            object.__setattr__(self, name, as_finite_array(name, getattr(self, name), shape=(N_JOINTS,)))
+            object.__setattr__(self, name, as_finite_array(name, getattr(self, name), shape=(n,)))
         if np.any(self.weights < 0):
             raise InputError(f"weights must be >= 0 (1/rad^2), got {self.weights.tolist()}")
         if np.any(self.lower > self.upper):
             bad = (np.flatnonzero(self.lower > self.upper) + 1).tolist()
             raise InputError(f"lower must be <= upper for every joint (rad); not so for theta{bad}")
         fixed = tuple(int(j) for j in self.fixed)
-        if any(not 1 <= j <= N_JOINTS for j in fixed):
-            raise InputError(f"fixed joints must be paper numbers in [1, {N_JOINTS}], got {fixed}")
+        if any(not 1 <= j <= n for j in fixed):
+            raise InputError(f"fixed joints must be joint numbers in [1, {n}], got {fixed}")
         object.__setattr__(self, "fixed", fixed)
         fx = np.array(fixed, dtype=int) - 1
         out = (self.q_ref[fx] < self.lower[fx]) | (self.q_ref[fx] > self.upper[fx])
         if np.any(out):
             raise InputError(f"fixed joints {[fixed[i] for i in np.flatnonzero(out)]} have q_ref outside "
                              "[lower, upper]")
-        if len(set(fixed)) >= N_JOINTS:
-            raise InputError(f"fixed must leave at least one joint free, got all {N_JOINTS}: {fixed}")
+        if len(set(fixed)) >= n:
+            raise InputError(f"fixed must leave at least one joint free, got all {n}: {fixed}")
         if self.hip_mode not in HIP_MODES:
             raise InputError(f"hip_mode must be one of {HIP_MODES}, got {self.hip_mode!r}")
         check_range("hip_lower", self.hip_lower, 0.0, None, "m")
@@ -172,9 +177,14 @@ class IKParams:
                 raise InputError(f"{name} must be an integer >= 1, got {v!r}")
 
     @property
+    def n_joints(self) -> int:
+        """Number of joints of the chain these settings belong to."""
+        return int(self.q_ref.size)
+
+    @property
     def free(self) -> np.ndarray:
-        """Zero-based paper-order indices of the joints the IK varies."""
-        return np.setdiff1d(np.arange(N_JOINTS), np.array(self.fixed, dtype=int) - 1)
+        """Zero-based joint-order indices of the joints the IK varies."""
+        return np.setdiff1d(np.arange(self.n_joints), np.array(self.fixed, dtype=int) - 1)
 
     @classmethod
     def from_data(cls, convention: str | None = None, **overrides) -> "IKParams":
@@ -211,6 +221,57 @@ class IKParams:
         )
         kw.update(overrides)
         return cls(**kw)
+
+    @classmethod
+    def for_model(cls, model: ChainModel, **overrides) -> "IKParams":
+        """The IK settings of ``model``'s chain: :meth:`from_data` for a chain whose per-joint inputs
+        are the paper's (``chain.inputs = "paper"``, ``paper12``: bit for bit the same), else the
+        chain file's ``[limits]``, ``[ik]`` and ``[ik.hip]`` (the hip bounds relative to the
+        model's standing hip height ``model.r_hip_B[2]``, so a scaled player's chain gets scaled
+        bounds) with the numerical settings of ``data/ik.toml`` ([tolerance], [starts])."""
+        spec = load_chain(model.name)
+        if chain_inputs(model) == "paper":
+            return cls.from_data(model.convention, **overrides)
+        d = load("ik")
+        n = model.n_joints
+        fx = spec.entries["ik.fixed"].value if "ik.fixed" in spec else []
+        nfx = len(fx) if isinstance(fx, list) else 0
+        h0 = float(model.r_hip_B[2])
+        kw = dict(
+            convention=model.convention,
+            q_ref=np.deg2rad(spec.array("ik.reference", "deg", (n,), -360, 360)),
+            weights=np.array(spec.array("ik.weights", "1", (n,), 0.0, 1e6)),
+            lower=np.deg2rad(spec.array("limits.lower", "deg", (n,), -360, 360)),
+            upper=np.deg2rad(spec.array("limits.upper", "deg", (n,), -360, 360)),
+            fixed=tuple(int(j) for j in spec.int_array("ik.fixed", "1", (nfx,), 1, n)),
+            hip_mode=spec.string("ik.hip.mode", HIP_MODES),
+            hip_lower=h0 + spec.number("ik.hip.lower_above_standing", "m", -1.0, 1.0),
+            hip_upper=h0 + spec.number("ik.hip.upper_above_standing", "m", -1.0, 1.0),
+            hip_weight=spec.number("ik.hip.weight", "1/m^2", 0.0, 1e6),
+            tol_normal=d.number("tolerance.normal", "1", 0.0, 1.0),
+            tol_position=d.number("tolerance.position", "m", 0.0, 1.0),
+            ftol=d.number("tolerance.slsqp_ftol", "1", 0.0, 1.0),
+            maxiter=d.integer("tolerance.slsqp_maxiter", "1", 1, 100_000),
+            tol_active=d.number("tolerance.active", "rad", 0.0, 1.0),
+            tol_active_hip=d.number("tolerance.active_hip", "m", 0.0, 1.0),
+            n_starts=d.integer("starts.count", "1", 1, 1000),
+            start_spread=np.deg2rad(d.number("starts.spread", "deg", 0.0, 180.0)),
+            seed=d.integer("starts.seed", "1", 0, 2**32 - 1),
+        )
+        kw.update(overrides)
+        return cls(**kw)
+
+
+def chain_inputs(model: ChainModel) -> str:
+    """Where ``model``'s per-joint inputs live: ``"paper"`` (``data/ik.toml``, ``data/trajectory.toml``,
+    ``data/laws.toml``, in the paper's theta order) or ``"chain"`` (its own ``data/chains/<name>.toml``)."""
+    return load_chain(model.name).string("chain.inputs", ("paper", "chain"))
+
+
+def joint_names(model: ChainModel) -> tuple:
+    """Names of the joints in ``q`` order for reports: :data:`JOINT_NAMES` on the paper's chain,
+    the chain's labels otherwise."""
+    return JOINT_NAMES if model.name == DEFAULT_CHAIN else model.labels
 
 
 @dataclass(frozen=True)
@@ -457,11 +518,12 @@ def find_active_bounds(prob: "_Problem", x) -> tuple:
     p = prob.p
     x = np.asarray(x, dtype=float)
     q, h = prob.q_h(x)
+    names = joint_names(prob.model)
     cand = []   # (index in x, variable, joint, name, side, bound, value, unit, tolerance)
     for k, j in enumerate(prob.free):
         for side, b in (("lower", p.lower[j]), ("upper", p.upper[j])):
             if abs(q[j] - b) <= p.tol_active:
-                cand.append((k, f"theta_{j + 1}", int(j + 1), JOINT_NAMES[j], side, float(b), float(q[j]), "rad",
+                cand.append((k, f"theta_{j + 1}", int(j + 1), names[j], side, float(b), float(q[j]), "rad",
                              p.tol_active))
     if prob.hip:
         for side, b in (("lower", p.hip_lower), ("upper", p.hip_upper)):
@@ -527,8 +589,11 @@ def solve_impact_posture(model: ChainModel, r_head_target_B, n_target_W, params:
                          f"({model.convention!r}): the joint limits depend on the axes")
     r_t, n_t = _check_targets(r_head_target_B, n_target_W)
     q_ref = params.q_ref.copy() if q_ref is None else np.array(check_q(q_ref, "q_ref"), dtype=float)
-    if q_ref.shape != (N_JOINTS,):
-        raise InputError(f"q_ref must have shape ({N_JOINTS},) (rad), got {q_ref.shape}")
+    NJ = model.n_joints
+    if params.n_joints != NJ:
+        raise InputError(f"params are for {params.n_joints} joints but the chain {model.name!r} has {NJ}")
+    if q_ref.shape != (NJ,):
+        raise InputError(f"q_ref must have shape ({NJ},) (rad), got {q_ref.shape}")
     fx = np.array(params.fixed, dtype=int) - 1
     out = (q_ref[fx] < params.lower[fx]) | (q_ref[fx] > params.upper[fx])
     if np.any(out):
@@ -547,15 +612,15 @@ def solve_impact_posture(model: ChainModel, r_head_target_B, n_target_W, params:
     lo, hi = params.lower[prob.free], params.upper[prob.free]
     rng = np.random.default_rng(params.seed)
     first = np.clip(q_ref if q0 is None else np.array(check_q(q0, "q0"), float), params.lower, params.upper)
-    if first.shape != (N_JOINTS,):
-        raise InputError(f"q0 must have shape ({N_JOINTS},) (rad), got {first.shape}")
+    if first.shape != (NJ,):
+        raise InputError(f"q0 must have shape ({NJ},) (rad), got {first.shape}")
     h_start = float(np.clip(r_t[2] - (forward_kinematics(model, first).r_head_W[2] - prob.h0),
                             params.hip_lower, params.hip_upper))
     cons = [{"type": "eq", "fun": prob.eq, "jac": prob.eq_jac},
             {"type": "ineq", "fun": prob.ineq, "jac": prob.ineq_jac}]
     starts, xs = [], []
     for k in range(params.n_starts):
-        qs = first if k == 0 else np.clip(q_ref + rng.normal(0.0, params.start_spread, N_JOINTS),
+        qs = first if k == 0 else np.clip(q_ref + rng.normal(0.0, params.start_spread, NJ),
                                           params.lower, params.upper)
         x0 = qs[prob.free]
         if prob.hip:
