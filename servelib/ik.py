@@ -588,7 +588,7 @@ def solve_impact_posture(model: ChainModel, r_head_target_B, n_target_W, params:
         raise InputError(f"params.convention ({params.convention!r}) must equal the model's "
                          f"({model.convention!r}): the joint limits depend on the axes")
     r_t, n_t = _check_targets(r_head_target_B, n_target_W)
-    q_ref = params.q_ref.copy() if q_ref is None else np.array(check_q(q_ref, "q_ref"), dtype=float)
+    q_ref = params.q_ref.copy() if q_ref is None else np.array(check_q(q_ref, "q_ref", model.n_joints), dtype=float)
     NJ = model.n_joints
     if params.n_joints != NJ:
         raise InputError(f"params are for {params.n_joints} joints but the chain {model.name!r} has {NJ}")
@@ -611,7 +611,7 @@ def solve_impact_posture(model: ChainModel, r_head_target_B, n_target_W, params:
     prob = _Problem(model, r_t, n_t, params, q_ref)
     lo, hi = params.lower[prob.free], params.upper[prob.free]
     rng = np.random.default_rng(params.seed)
-    first = np.clip(q_ref if q0 is None else np.array(check_q(q0, "q0"), float), params.lower, params.upper)
+    first = np.clip(q_ref if q0 is None else np.array(check_q(q0, "q0", NJ), float), params.lower, params.upper)
     if first.shape != (NJ,):
         raise InputError(f"q0 must have shape ({NJ},) (rad), got {first.shape}")
     h_start = float(np.clip(r_t[2] - (forward_kinematics(model, first).r_head_W[2] - prob.h0),

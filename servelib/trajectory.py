@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from servelib.errors import DataFileError, InputError, SolverError, as_finite_array, check_range
-from servelib.kinematics import N_JOINTS, ChainModel, check_q, forward_kinematics, head_jacobian
+from servelib.kinematics import N_JOINTS, ChainModel, check_q, forward_kinematics, head_jacobian, load_chain
 from servelib.params import DataFile, load
 
 #: Numerical (not physical) tolerances, stated here once.
@@ -99,13 +99,14 @@ class TrajectoryParams:
     physiology: dict | None = None
 
     def __post_init__(self):
-        q = check_q(self.q_initial, "q_initial")
-        if q.shape != (N_JOINTS,):
-            raise InputError(f"q_initial must have shape ({N_JOINTS},) (rad), got {q.shape}")
+        q = as_finite_array("q_initial", self.q_initial)
+        if q.ndim != 1:
+            raise InputError(f"q_initial must have shape (n_joints,) (rad), got {q.shape}")
+        n = q.size
         object.__setattr__(self, "q_initial", q.copy())
         free = np.asarray(self.free, dtype=bool)
-        if free.shape != (N_JOINTS,):
-            raise InputError(f"free must be a boolean mask of shape ({N_JOINTS},), got {free.shape}")
+        if free.shape != (n,):
+            raise InputError(f"free must be a boolean mask of shape ({n},), got {free.shape}")
         object.__setattr__(self, "free", free)
         check_range("T_min", self.T_min, 0.0, None, "s", lo_open=True)
         check_range("T_max", self.T_max, self.T_min, None, "s")
@@ -119,15 +120,27 @@ class TrajectoryParams:
         for name in ("q_initial", "free"):
             getattr(self, name).setflags(write=False)
 
+    @property
+    def n_joints(self) -> int:
+        """Number of joints of the chain these settings belong to."""
+        return int(self.q_initial.size)
+
     @classmethod
-    def from_data(cls, data: DataFile | None = None, **overrides) -> "TrajectoryParams":
+    def from_data(cls, data: DataFile | None = None, *, joints: DataFile | None = None,
+                  n_joints: int = N_JOINTS, **overrides) -> "TrajectoryParams":
         """Read ``data/trajectory.toml`` (the measured peak speeds of ``physiology`` from
-        ``data/literature.toml`` [fleisig2003.peak_speed]); ``overrides`` replace any field."""
+        ``data/literature.toml`` [fleisig2003.peak_speed]); ``overrides`` replace any field.
+
+        ``joints``: the file holding the per-joint inputs (``preparation.q_initial``,
+        ``joints.frozen``, ``physiology.joints``) of a chain of ``n_joints`` joints (default: the
+        trajectory file itself, the paper's chain); :meth:`for_model` passes a chain's file."""
         d = data if data is not None else load("trajectory")
-        fz = d.entries["joints.frozen"].value if "joints.frozen" in d else []
+        dj = d if joints is None else joints
+        N = int(n_joints)
+        fz = dj.entries["joints.frozen"].value if "joints.frozen" in dj else []
         nfz = len(fz) if isinstance(fz, list) else 0
-        frozen = d.int_array("joints.frozen", "1", (nfz,), 1, N_JOINTS)
-        free = np.ones(N_JOINTS, dtype=bool)
+        frozen = dj.int_array("joints.frozen", "1", (nfz,), 1, N)
+        free = np.ones(N, dtype=bool)
         free[frozen - 1] = False
         n = d.integer("swing_time.sweep_n", "1", 2, 10_000)
         lit = load("literature")
@@ -135,14 +148,14 @@ class TrajectoryParams:
         phys = {}
         for nm in names:
             key = f"physiology.joints.{nm}"
-            if key not in d:
-                raise DataFileError(f"{d.path.name}: missing key '{key}' (paper joint numbers 1..{N_JOINTS} "
+            if key not in dj:
+                raise DataFileError(f"{dj.path.name}: missing key '{key}' (joint numbers 1..{N} "
                                     f"of {lit.path.name} fleisig2003.peak_speed.{nm})")
-            joints = d.entries[key].value
-            if not isinstance(joints, list) or not joints:
-                raise DataFileError(f"{d.path.name}: key '{key}' must be a non-empty list of joint numbers "
-                                    f"1..{N_JOINTS}, got {joints!r}")
-            jt = tuple(int(j) for j in d.int_array(key, "1", (len(joints),), 1, N_JOINTS))
+            jl = dj.entries[key].value
+            if not isinstance(jl, list) or not jl:
+                raise DataFileError(f"{dj.path.name}: key '{key}' must be a non-empty list of joint numbers "
+                                    f"1..{N}, got {jl!r}")
+            jt = tuple(int(j) for j in dj.int_array(key, "1", (len(jl),), 1, N))
             phys[nm] = (np.deg2rad(lit.number(f"fleisig2003.peak_speed.{nm}", "deg/s", 0.0, 1e5)), jt)
         t_lo, t_hi = d.number("swing_time.T_min", "s", 0.01, 5.0), d.number("swing_time.T_max", "s", 0.01, 5.0)
         s_lo, s_hi = d.number("swing_time.sweep_min", "s", 0.01, 5.0), d.number("swing_time.sweep_max", "s", 0.01, 5.0)
@@ -150,7 +163,7 @@ class TrajectoryParams:
             if not a < b:
                 raise DataFileError(f"{d.path.name}: swing_time.{ka} ({a:g} s) must be below swing_time.{kb} ({b:g} s)")
         kw = dict(
-            q_initial=np.deg2rad(d.array("preparation.q_initial", "deg", (N_JOINTS,), -360, 360)),
+            q_initial=np.deg2rad(dj.array("preparation.q_initial", "deg", (N,), -360, 360)),
             free=free,
             T_min=t_lo,
             T_max=t_hi,
@@ -161,6 +174,17 @@ class TrajectoryParams:
         )
         kw.update(overrides)
         return cls(**kw)
+
+    @classmethod
+    def for_model(cls, model: ChainModel, **overrides) -> "TrajectoryParams":
+        """The trajectory settings of ``model``'s chain: :meth:`from_data` for the paper's inputs
+        (``chain.inputs = "paper"``: the same object as ``from_data()``), else ``data/trajectory.toml``'s
+        swing-time and evaluation settings with the chain file's preparation posture, frozen joints
+        and speed mapping (``data/chains/<name>.toml``)."""
+        spec = load_chain(model.name)
+        if spec.string("chain.inputs", ("paper", "chain")) == "paper":
+            return cls.from_data(**overrides)
+        return cls.from_data(joints=spec, n_joints=model.n_joints, **overrides)
 
 
 # --------------------------------------------------------------------------------------------
@@ -210,13 +234,16 @@ class KKTSolution:
 
 def _check_problem(J, delta_theta, v_target, T, free):
     """Validate the inputs of the fixed-T problem; return them as arrays (see :func:`solve_kkt`)."""
-    J = as_finite_array("J", J, shape=(3, N_JOINTS))
-    delta = as_finite_array("delta_theta", delta_theta, shape=(N_JOINTS,))
+    delta = as_finite_array("delta_theta", delta_theta)
+    if delta.ndim != 1:
+        raise InputError(f"delta_theta must have shape (n_joints,) (rad), got {delta.shape}")
+    n = delta.size
+    J = as_finite_array("J", J, shape=(3, n))
     v = as_finite_array("v_target", v_target, shape=(3,))
     T = check_range("T", T, 0.0, None, "s", lo_open=True)
-    free = _default_free(None) if free is None else np.asarray(free)
-    if free.shape != (N_JOINTS,) or free.dtype != bool:
-        raise InputError(f"free must be a boolean mask of shape ({N_JOINTS},), got {free.dtype} {free.shape}")
+    free = _default_free(None, n) if free is None else np.asarray(free)
+    if free.shape != (n,) or free.dtype != bool:
+        raise InputError(f"free must be a boolean mask of shape ({n},), got {free.dtype} {free.shape}")
     moved = ~free & (np.abs(delta) > FROZEN_ATOL)
     if moved.any():
         js = (np.flatnonzero(moved) + 1).tolist()
@@ -257,7 +284,7 @@ def kkt_system(Jf, delta_f, v, T):
 def _coefficients(x, delta, free):
     """Full (12,) c1, c2, c3 from the free-joint unknowns ``x = [c1_f; c2_f]`` (Eq. pos_constraint)."""
     nf = int(free.sum())
-    c1 = np.zeros(x.shape[:-1] + (N_JOINTS,))
+    c1 = np.zeros(x.shape[:-1] + (free.size,))
     c2 = np.zeros_like(c1)
     c1[..., free] = x[..., :nf]
     c2[..., free] = x[..., nf:]
@@ -417,10 +444,11 @@ class Trajectory:
 
 
 def _delta(q_initial, q_final, free):
-    qI = check_q(q_initial, "q_initial")
-    qF = check_q(q_final, "q_final")
-    if qI.shape != (N_JOINTS,) or qF.shape != (N_JOINTS,):
-        raise InputError(f"q_initial and q_final must have shape ({N_JOINTS},), got {qI.shape}, {qF.shape}")
+    n = np.asarray(free).size
+    qI = check_q(q_initial, "q_initial", n)
+    qF = check_q(q_final, "q_final", n)
+    if qI.shape != (n,) or qF.shape != (n,):
+        raise InputError(f"q_initial and q_final must have shape ({n},), got {qI.shape}, {qF.shape}")
     d = qF - qI
     moved = ~free & (np.abs(d) > FROZEN_ATOL)
     if moved.any():
@@ -563,15 +591,19 @@ def _sweep_arrays(model, q_I, q_F, v_target, T_grid, free):
 
 def sweep_T(model: ChainModel, q_I, q_F, v_target, T_grid, free=None) -> TSweep:
     """Solve the KKT system for every ``T`` in ``T_grid`` (s), vectorised; see :class:`TSweep`."""
-    free = _default_free(free)
+    free = _default_free(free, model.n_joints)
     T, J, v, K, x, c1, c2, c3 = _sweep_arrays(model, q_I, q_F, v_target, T_grid, free)
     return TSweep(T, _impact_residual(J, c1, c2, c3, v, T), np.sum(x**2, axis=-1),
                   _effort(c1, c2, c3, T), np.linalg.cond(K))
 
 
-def _default_free(free):
-    """``free`` as a boolean mask (12,); ``None``: all joints but :data:`DEFAULT_FROZEN`."""
+def _default_free(free, n: int = N_JOINTS):
+    """``free`` as a boolean mask (n,); ``None``: all ``n`` joints but :data:`DEFAULT_FROZEN` (the
+    paper's chain; another chain passes its own mask, :attr:`TrajectoryParams.free`)."""
     if free is None:
+        if n != N_JOINTS:
+            raise InputError(f"free must be given for a chain of {n} joints (the default freezes the paper's "
+                             f"theta{list(DEFAULT_FROZEN)} of {N_JOINTS})")
         free = np.ones(N_JOINTS, dtype=bool)
         free[np.array(DEFAULT_FROZEN) - 1] = False
     return np.asarray(free, dtype=bool)
@@ -685,21 +717,23 @@ def impact_rates(J, v_target, free=None, metric=None) -> np.ndarray:
     metric : array_like (12, 12), optional
         Symmetric positive-definite weight ``W`` on the joint rates; its free-joint block is used.
     """
-    free = _default_free(free)
-    J = as_finite_array("J", J, shape=(3, N_JOINTS))
+    J = as_finite_array("J", J)
+    n = J.shape[-1] if J.ndim == 2 else N_JOINTS
+    J = as_finite_array("J", J, shape=(3, n))
+    free = _default_free(free, n)
     v = as_finite_array("v_target", v_target, shape=(3,))
     Jf = J[:, free]
     if metric is None:
         Wi = np.eye(int(free.sum()))
     else:
-        W = as_finite_array("metric", metric, shape=(N_JOINTS, N_JOINTS))[np.ix_(free, free)]
+        W = as_finite_array("metric", metric, shape=(n, n))[np.ix_(free, free)]
         if not np.allclose(W, W.T, rtol=1e-10, atol=0.0) or np.linalg.eigvalsh(0.5 * (W + W.T))[0] <= 0:
             raise InputError("metric must be symmetric positive definite on the free joints")
         Wi = np.linalg.inv(0.5 * (W + W.T))
     sv = np.linalg.svd(Jf, compute_uv=False)
     if sv[-1] <= RANK_RTOL * sv[0]:
         raise InputError(f"J on the free joints must have rank 3 (singular values {sv})")
-    out = np.zeros(N_JOINTS)
+    out = np.zeros(n)
     out[free] = Wi @ Jf.T @ np.linalg.solve(Jf @ Wi @ Jf.T, v)
     return out
 
@@ -742,7 +776,7 @@ def alternative_cubics(J, delta_theta, v_target, T, free=None, rate_metric=None)
         ``name -> (c1, c2, c3)`` for the names of :data:`ALTERNATIVE_CUBICS`, each ``(12,)`` in rad,
         zero on frozen joints. Evaluate them with :func:`evaluate_cubic`.
     """
-    free = _default_free(free)
+    free = _default_free(free, np.asarray(delta_theta).size)
     Jf, d_all, v, T, free = _check_problem(J, delta_theta, v_target, T, free)
     d = d_all[free]
     n = d.size
@@ -765,7 +799,7 @@ def alternative_cubics(J, delta_theta, v_target, T, free=None, rate_metric=None)
     for name in ALTERNATIVE_CUBICS:
         cs = []
         for c in out[name]:
-            z = np.zeros(N_JOINTS)
+            z = np.zeros(free.size)
             z[free] = c
             cs.append(z)
         full[name] = tuple(cs)
@@ -779,8 +813,10 @@ def evaluate_cubic(q_initial, c1, c2, c3, T, t):
     ``qdd = (2 c2 + 6 c3 s) / T^2`` with ``s = t / T``. ``q_initial``, ``c1..c3``: (12,) rad;
     ``t``: scalar or 1-D. Returns ``(q, qd, qdd)`` in rad, rad/s, rad/s^2, each ``(len(t), 12)``.
     """
-    qI = check_q(q_initial, "q_initial")
-    cs = [as_finite_array(nm, c, shape=(N_JOINTS,)) for nm, c in (("c1", c1), ("c2", c2), ("c3", c3))]
+    qI = as_finite_array("q_initial", q_initial)
+    if qI.ndim != 1:
+        raise InputError(f"q_initial must have shape (n_joints,) (rad), got {qI.shape}")
+    cs = [as_finite_array(nm, c, shape=qI.shape[-1:]) for nm, c in (("c1", c1), ("c2", c2), ("c3", c3))]
     T = check_range("T", T, 0.0, None, "s", lo_open=True)
     t = np.atleast_1d(as_finite_array("t", t))
     if t.ndim != 1:

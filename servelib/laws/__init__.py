@@ -22,6 +22,7 @@ from __future__ import annotations
 from servelib.errors import InputError
 from servelib.laws import effort, min_jerk, paper, torque
 from servelib.laws.common import LawResult, LawSettings, torque_integral
+from servelib.kinematics import ChainModel
 from servelib.trajectory import TrajectoryParams
 
 #: Registry: law name -> planning function.
@@ -54,6 +55,7 @@ def plan(law: str, model, q_initial, q_final, v_target, T=None, *, settings: Law
     """
     if law not in LAWS:
         raise InputError(f"law must be one of {tuple(LAWS)}, got {law!r}")
-    traj = traj if traj is not None else TrajectoryParams.from_data()
+    if traj is None:
+        traj = TrajectoryParams.for_model(model) if isinstance(model, ChainModel) else TrajectoryParams.from_data()
     settings = settings if settings is not None else LawSettings.from_data(model, traj=traj)
     return LAWS[law](model, q_initial, q_final, v_target, T, settings=settings, traj=traj, body=body, **options)

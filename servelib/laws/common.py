@@ -27,7 +27,7 @@ from scipy.optimize import linprog
 
 from servelib import dynamics, ik
 from servelib.errors import InputError, SolverError, as_finite_array, check_range
-from servelib.kinematics import N_JOINTS, ChainModel, check_q, forward_kinematics, head_jacobian
+from servelib.kinematics import ChainModel, check_q, forward_kinematics, head_jacobian, load_chain
 from servelib.params import DataFile, load
 from servelib.trajectory import FROZEN_ATOL, TrajectoryParams
 
@@ -96,14 +96,17 @@ class LawSettings:
     daqp_dual_tol: float = 1e-12
     daqp_iter_limit: int = 10_000
     torque_T: str = "effort"
+    #: Joint groups (name -> joint numbers) of the torque scales and the reports (:data:`GROUPS` on paper12).
+    groups: dict = field(default_factory=lambda: dict(GROUPS))
 
     def __post_init__(self):
         check_range("T_min", self.T_min, 0.0, None, "s", lo_open=True)
         check_range("T_max", self.T_max, self.T_min, None, "s")
+        n = np.size(self.lower)
         for name in ("lower", "upper", "speed_cap", "torque_scale"):
             a = np.array(getattr(self, name), dtype=float)
-            if a.shape != (N_JOINTS,) or np.any(np.isnan(a)):
-                raise InputError(f"{name} must have shape ({N_JOINTS},) without NaN, got {a.shape}")
+            if a.shape != (n,) or np.any(np.isnan(a)):
+                raise InputError(f"{name} must have shape ({n},) without NaN, got {a.shape}")
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         if np.any(self.lower > self.upper):
@@ -124,33 +127,66 @@ class LawSettings:
 
     @property
     def W(self) -> np.ndarray:
-        """Torque weights ``diag(1 / scale^2)`` (12,), 1/(N m)^2."""
+        """Torque weights ``diag(1 / scale^2)`` (n_joints,), 1/(N m)^2."""
         return 1.0 / self.torque_scale**2
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints of the chain these settings belong to."""
+        return int(self.lower.size)
 
     @classmethod
     def from_data(cls, model: ChainModel | None = None, data: DataFile | None = None,
                   traj: TrajectoryParams | None = None, **overrides) -> "LawSettings":
-        """Read ``data/laws.toml``; ranges from ``data/ik.toml`` for ``model.convention``; caps
-        from ``data/literature.toml`` through ``TrajectoryParams.physiology`` x ``cap_factor``."""
+        """Read ``data/laws.toml``; ranges from ``data/ik.toml`` for ``model.convention`` (a chain
+        with its own inputs: its ``[limits]``, :meth:`servelib.ik.IKParams.for_model`); caps from
+        ``data/literature.toml`` through ``TrajectoryParams.physiology`` x ``cap_factor``, the
+        joints without a measured peak as the chain says (paper12: theta4, theta5 at
+        ``limits.shoulder_plane_cap``; a chain file's ``[caps]``); torque scales per joint group
+        (:data:`GROUPS`, or the chain file's ``[torque.groups]``)."""
         d = data if data is not None else load("laws")
-        tp = traj if traj is not None else TrajectoryParams.from_data()
-        ikp = ik.IKParams.from_data(convention=None if model is None else model.convention)
+        own = model is not None and ik.chain_inputs(model) == "chain"
+        if traj is not None:
+            tp = traj
+        else:
+            tp = TrajectoryParams.for_model(model) if own else TrajectoryParams.from_data()
+        ikp = ik.IKParams.for_model(model) if own else ik.IKParams.from_data(
+            convention=None if model is None else model.convention)
+        N = ikp.n_joints
         factor = d.number("limits.cap_factor", "1", 1.0, 10.0)
-        cap = np.full(N_JOINTS, np.inf)
-        src = ["none (frozen)"] * N_JOINTS
+        cap = np.full(N, np.inf)
+        src = ["none (frozen)"] * N
         for name, (ref, joints) in (tp.physiology or {}).items():
             for j in joints:
                 cap[j - 1] = factor * ref
                 src[j - 1] = f"{factor:g} x Fleisig et al. 2003 {name}"
         plane = np.deg2rad(d.number("limits.shoulder_plane_cap", "deg/s", 1.0, 1e5))
-        for j in (4, 5):
-            if not np.isfinite(cap[j - 1]):
-                cap[j - 1] = plane
-                src[j - 1] = "assumption (laws.toml limits.shoulder_plane_cap)"
-        scale = np.empty(N_JOINTS)
+        spec = load_chain(model.name) if own else None
+        extra = {"shoulder_plane": (4, 5)} if spec is None else {
+            k.split(".", 1)[1]: tuple(int(j) for j in spec.int_array(k, "1", (len(spec.entries[k].value),), 1, N))
+            for k in spec.keys("caps.")}
+        for name, joints in extra.items():
+            if name == "shoulder_plane":
+                value, why = plane, "assumption (laws.toml limits.shoulder_plane_cap)"
+            elif name in (tp.physiology or {}):
+                value, why = factor * tp.physiology[name][0], f"{factor:g} x Fleisig et al. 2003 {name} (by analogy)"
+            else:
+                raise InputError(f"caps.{name} of chain {model.name!r} must name shoulder_plane or a motion of "
+                                 f"fleisig2003.peak_speed {sorted(tp.physiology or {})}")
+            for j in joints:
+                if not np.isfinite(cap[j - 1]):
+                    cap[j - 1] = value
+                    src[j - 1] = why
+        groups = dict(GROUPS) if spec is None else {
+            k.split(".", 2)[2]: tuple(int(j) for j in spec.int_array(k, "1", (len(spec.entries[k].value),), 1, N))
+            for k in spec.keys("torque.groups.")}
+        scale = np.full(N, np.nan)
         for g, key in (("trunk", "scale_trunk"), ("shoulder", "scale_shoulder"), ("arm", "scale_arm"),
                        ("wrist", "scale_wrist"), ("grip", "scale_wrist")):
-            scale[np.array(GROUPS[g]) - 1] = d.number(f"torque.{key}", "N m", 1e-3, 1e5)
+            scale[np.array(groups[g]) - 1] = d.number(f"torque.{key}", "N m", 1e-3, 1e5)
+        if np.any(np.isnan(scale)):
+            raise InputError(f"torque groups of chain {model.name!r} leave joints "
+                             f"{(np.flatnonzero(np.isnan(scale)) + 1).tolist()} without a scale")
         kw = dict(
             T_min=d.number("window.T_min", "s", 0.01, 5.0), T_max=d.number("window.T_max", "s", 0.01, 5.0),
             n_T=int(d.number("window.n_T", "1", 1, 1000)),
@@ -177,6 +213,7 @@ class LawSettings:
             daqp_dual_tol=d.number("daqp.dual_tol", "1", 1e-15, 1e-3),
             daqp_iter_limit=int(d.number("daqp.iter_limit", "1", 1, 1e7)),
             torque_T=d.string("torque.T_rule", TORQUE_T_RULES),
+            groups=groups,
         )
         kw.update(overrides)
         return cls(**kw)
@@ -262,9 +299,10 @@ def check_inputs(model, q_initial, q_final, v_target, free):
     """Validated ``(qI, qF, v, J, free)``; ``J = head_jacobian`` at ``q_final`` (3, 12), m/rad."""
     if not isinstance(model, ChainModel):
         raise InputError(f"model must be a ChainModel, got {type(model).__name__}")
-    qI, qF = check_q(q_initial, "q_initial"), check_q(q_final, "q_final")
-    if qI.shape != (N_JOINTS,) or qF.shape != (N_JOINTS,):
-        raise InputError(f"q_initial and q_final must have shape ({N_JOINTS},), got {qI.shape}, {qF.shape}")
+    NJ = model.n_joints
+    qI, qF = check_q(q_initial, "q_initial", NJ), check_q(q_final, "q_final", NJ)
+    if qI.shape != (NJ,) or qF.shape != (NJ,):
+        raise InputError(f"q_initial and q_final must have shape ({NJ},), got {qI.shape}, {qF.shape}")
     v = as_finite_array("v_target", v_target, shape=(3,))
     free = np.asarray(free, dtype=bool)
     moved = ~free & (np.abs(qF - qI) > FROZEN_ATOL)

@@ -39,7 +39,6 @@ import numpy as np
 
 from servelib import dynamics
 from servelib.errors import SolverError
-from servelib.kinematics import N_JOINTS
 from servelib.laws.common import (LIMIT_ATOL, T_grid, check_inputs, check_limits, daqp_solve, finish, osqp_setup,
                                   osqp_solve, qp_tolerances, whiten)
 from servelib.laws.effort import solve_effort
@@ -70,7 +69,8 @@ class _Problem:
         """``(r, R)``: residual (12K,) and its Jacobian (12K, nf n) in the control points."""
         q, qd, qdd = self.states(x)
         K, nf, s = q.shape[0], self.idx.size, self.s
-        E = np.zeros((nf, N_JOINTS))
+        NJ = self.model.n_joints
+        E = np.zeros((nf, NJ))
         E[np.arange(nf), self.idx] = 1.0
         hq, hv = s.fd_step_q, s.fd_step_qd
 
@@ -83,8 +83,8 @@ class _Problem:
         Q[:, 1 + 2 * nf:1 + 3 * nf] -= hq * E
         V[:, 1 + 3 * nf:1 + 4 * nf] += hv * E
         V[:, 1 + 4 * nf:] -= hv * E
-        tau = dynamics.inverse_dynamics(self.model, self.body, Q.reshape(-1, N_JOINTS), V.reshape(-1, N_JOINTS),
-                                        A.reshape(-1, N_JOINTS)).tau.reshape(K, 1 + 5 * nf, N_JOINTS)
+        tau = dynamics.inverse_dynamics(self.model, self.body, Q.reshape(-1, NJ), V.reshape(-1, NJ),
+                                        A.reshape(-1, NJ)).tau.reshape(K, 1 + 5 * nf, NJ)
         t0 = tau[:, 0]
         dM = tau[:, 1:1 + nf] - t0[:, None]                                          # (K, nf, 12)
         dQ = (tau[:, 1 + nf:1 + 2 * nf] - tau[:, 1 + 2 * nf:1 + 3 * nf]) / (2 * hq)
@@ -93,7 +93,7 @@ class _Problem:
         # d tau_k / d c_{a,i} = dQ[k, a] B0[k, i] + dV[k, a] B1[k, i] + dM[k, a] B2[k, i]
         R = (np.einsum("kam,ki->kmai", dQ, B0) + np.einsum("kam,ki->kmai", dV, B1)
              + np.einsum("kam,ki->kmai", dM, B2))
-        R = (self.sw[:, :, None, None] * R).reshape(K * N_JOINTS, nf * B0.shape[1])
+        R = (self.sw[:, :, None, None] * R).reshape(K * NJ, nf * B0.shape[1])
         return (self.sw * t0).ravel(), R
 
 
