@@ -65,6 +65,9 @@ PAPER_CHUNK = 256
 PAPER_TIME_STEP = 0.002
 
 _N_BODIES = len(BODIES)
+#: The bodies of an anatomical chain (``data/chains/arm14.toml``) that :meth:`BodyParams.from_data`
+#: builds from de Leva's separate upper arm, forearm and hand.
+ANATOMICAL_BODIES = ("torso", "clavicle", "upper_arm", "forearm", "hand", "racket")
 #: The columns of de Leva's (1996) Table 4 (``data/body.toml``).
 SEXES = ("male", "female")
 
@@ -123,7 +126,7 @@ class BodyParams:
     @classmethod
     def from_data(cls, model: ChainModel, data: DataFile | None = None, *, sex: str = "male",
                   stature: float | None = None, mass: float | None = None) -> "BodyParams":
-        """Lump de Leva's (1996) segments and a real racket into the model's five bodies.
+        """Lump de Leva's (1996) segments and a real racket into the model's bodies.
 
         ``sex`` (``"male"`` or ``"female"``) picks de Leva's Table 4 column (``de_leva`` or
         ``de_leva_female`` in ``data/body.toml``); ``stature`` (m) and ``mass`` (kg) default to the
@@ -132,23 +135,37 @@ class BodyParams:
         gyration with ``stature`` (relative to the stated subject). Pass a ``model`` whose lengths
         belong to the same player (:func:`servelib.body.player_model`).
 
-        Segment lengths are the model's (``model.lengths``, from ``data/kinematics.toml``):
+        The bodies are the chain's (``model.bodies``): the paper's five (``paper12``: torso,
+        clavicle, arm, hand, racket) or the anatomical six (``arm14``: torso, clavicle,
+        upper_arm, forearm, hand, racket). Segment lengths are the model's (``model.lengths``):
 
         * torso = trunk (CERV-MIDH, its length mapped onto the model's hip-to-sternal-notch
           ``L_torso``) + head/neck (stature-scaled, above ``L_torso``) + the opposite arm (straight,
-          hanging from the mirrored shoulder) - the shoulder girdle (which is the clavicle body);
+          hanging from the mirrored shoulder; upper arm + forearm of length ``L_distal`` on
+          ``paper12``, ``L_upper_arm + L_forearm`` on ``arm14``, split in de Leva's proportions,
+          and the stature-scaled hand) - the shoulder girdle (which is the clavicle body);
         * clavicle = shoulder girdle, a uniform rod of length ``L_clav``;
-        * distal arm = upper arm + forearm straight, ``L_distal`` split in de Leva's proportions,
-          combined by the parallel-axis theorem;
-        * hand = de Leva's hand (stature-scaled WJC-MET3 length);
+        * ``paper12``: distal arm = upper arm + forearm straight, ``L_distal`` split in de Leva's
+          proportions, combined by the parallel-axis theorem; hand = de Leva's hand
+          (stature-scaled WJC-MET3 length);
+        * ``arm14``: upper_arm, forearm, hand = de Leva's segments, each along ``-z`` of its frame
+          from its proximal joint centre (SJC, EJC, WJC), with the model's ``L_upper_arm``,
+          ``L_forearm`` and the stature-scaled hand length: centre of mass at
+          ``-f L e_z`` (``f`` de Leva's CM fraction from the proximal end);
         * racket = mass, balance and swingweight of a real frame, moved to its centre of mass.
 
-        Body axes: torso (x transverse, y sagittal, z longitudinal); arm and hand (x longitudinal,
-        y transverse = elbow hinge / thumb line, z sagittal); racket (heading = ``model.thumb``
-        longitudinal, face normal = ``model.palm``).
+        Body axes: torso (x transverse, y sagittal, z longitudinal); ``paper12`` arm and hand (x
+        longitudinal, y transverse = elbow hinge / thumb line, z sagittal); ``arm14`` upper_arm,
+        forearm and hand (z longitudinal, x medio-lateral, y antero-posterior: de Leva's transverse
+        radius about x, sagittal radius about y, longitudinal about z); racket (heading =
+        ``model.thumb`` longitudinal, face normal = ``model.palm``).
         """
         d = data if data is not None else load("body")
         L = model.lengths
+        anatomical = tuple(model.bodies) == ANATOMICAL_BODIES
+        if tuple(model.bodies) != BODIES and not anatomical:
+            raise InputError(f"model.bodies must be {BODIES} (paper12) or {ANATOMICAL_BODIES} (arm14), "
+                             f"got {tuple(model.bodies)}")
         if sex not in SEXES:
             raise InputError(f"sex must be one of {SEXES}, got {sex!r}")
         table = "de_leva" if sex == "male" else "de_leva_female"
@@ -201,7 +218,8 @@ class BodyParams:
         if not np.isclose(np.linalg.norm(u_opp), 1.0, atol=1e-12):
             raise DataFileError("body.toml: lumping.opposite_arm_direction must be a unit vector "
                                 f"(| |u| - 1 | <= 1e-12), has norm {np.linalg.norm(u_opp):g}")
-        m_oa, c_oa, I_oa_axial = _straight_arm(seg, scale_arm=L["distal_arm"], hand_scale=scale)
+        arm_length = L["upper_arm"] + L["forearm"] if anatomical else L["distal_arm"]
+        m_oa, c_oa, I_oa_axial = _straight_arm(seg, scale_arm=arm_length, hand_scale=scale)
         shoulder_opp = np.array([-Lc, 0.0, Lt])
         R_oa = _arm_frame(u_opp)
         parts.append((m_oa, shoulder_opp + R_oa @ c_oa, R_oa @ I_oa_axial @ R_oa.T))
@@ -210,23 +228,27 @@ class BodyParams:
         parts.append((-m_sg, np.array([0.0, 0.0, Lt]) + c_sg, -I_sg))
         m_torso, c_torso, I_torso = _combine(parts)
 
-        # -- distal arm: upper arm + forearm, straight along x --------------------------------------
-        m_ua, l_ua, f_ua, r_ua = seg("upper_arm")
-        m_fa, l_fa, f_fa, r_fa = seg("forearm")
-        Ld = L["distal_arm"]
-        lu, lf = Ld * l_ua / (l_ua + l_fa), Ld * l_fa / (l_ua + l_fa)
-        m_arm, c_arm, I_arm = _combine([
-            (m_ua, np.array([f_ua * lu, 0.0, 0.0]), diag(m_ua, lu, r_ua, (2, 1, 0))),
-            (m_fa, np.array([lu + f_fa * lf, 0.0, 0.0]), diag(m_fa, lf, r_fa, (2, 1, 0)))])
+        if anatomical:
+            segments = _anatomical_segments(seg, diag, L, scale)
+        else:
+            # -- distal arm: upper arm + forearm, straight along x ----------------------------------
+            m_ua, l_ua, f_ua, r_ua = seg("upper_arm")
+            m_fa, l_fa, f_fa, r_fa = seg("forearm")
+            Ld = L["distal_arm"]
+            lu, lf = Ld * l_ua / (l_ua + l_fa), Ld * l_fa / (l_ua + l_fa)
+            m_arm, c_arm, I_arm = _combine([
+                (m_ua, np.array([f_ua * lu, 0.0, 0.0]), diag(m_ua, lu, r_ua, (2, 1, 0))),
+                (m_fa, np.array([lu + f_fa * lf, 0.0, 0.0]), diag(m_fa, lf, r_fa, (2, 1, 0)))])
 
-        # -- hand -----------------------------------------------------------------------------------
-        m_hd, l_hd, f_hd, r_hd = seg("hand")
-        lhd = l_hd * scale
-        if f_hd * lhd >= L["hand"]:
-            raise DataFileError(f"body.toml: the hand's centre of mass ({f_hd * lhd:.3f} m) must lie "
-                                f"between the wrist and the grip (L_hand = {L['hand']} m)")
-        c_hand = np.array([f_hd * lhd, 0.0, 0.0])
-        I_hand = diag(m_hd, lhd, r_hd, (2, 1, 0))
+            # -- hand -------------------------------------------------------------------------------
+            m_hd, l_hd, f_hd, r_hd = seg("hand")
+            lhd = l_hd * scale
+            if f_hd * lhd >= L["hand"]:
+                raise DataFileError(f"body.toml: the hand's centre of mass ({f_hd * lhd:.3f} m) must lie "
+                                    f"between the wrist and the grip (L_hand = {L['hand']} m)")
+            c_hand = np.array([f_hd * lhd, 0.0, 0.0])
+            I_hand = diag(m_hd, lhd, r_hd, (2, 1, 0))
+            segments = [(m_arm, c_arm, I_arm), (m_hd, c_hand, I_hand)]
 
         # -- racket ----------------------------------------------------------------------------------
         m_r = d.number("racket.mass", "kg", 0.2, 0.5)
@@ -250,16 +272,32 @@ class BodyParams:
         I_rkt = tw * np.outer(t_ax, t_ax) + I_swing * np.outer(w_ax, w_ax) + (I_swing + tw) * np.outer(n_ax, n_ax)
 
         g = d.array("gravity.g", "m/s^2", (3,), -20.0, 20.0)
-        masses = np.array([m_torso, m_sg, m_arm, m_hd, m_r])
-        inertia = np.array([I_torso, I_sg, I_arm, I_hand, I_rkt])
+        masses = np.array([m_torso, m_sg] + [p[0] for p in segments] + [m_r])
+        inertia = np.array([I_torso, I_sg] + [p[2] for p in segments] + [I_rkt])
         for k, (m_k, I_k) in enumerate(zip(masses, inertia)):  # the lumped bodies must be rigid bodies
             ev = np.linalg.eigvalsh(0.5 * (I_k + I_k.T))
             if not m_k > 0 or ev[0] <= 0 or ev[0] + ev[1] < ev[2] * (1 - 1e-9):
-                raise DataFileError(f"{d.path.name}: the lumped {BODIES[k]} (mass {m_k:.4g} kg, principal moments "
+                raise DataFileError(f"{d.path.name}: the lumped {model.bodies[k]} (mass {m_k:.4g} kg, principal moments "
                                     f"{np.round(ev, 6).tolist()} kg m^2) is not a rigid body: need mass > 0, "
                                     "moments > 0 and each moment <= the sum of the other two")
-        return cls(masses=masses, com_local=np.array([c_torso, c_sg, c_arm, c_hand, c_rkt]),
+        return cls(masses=masses, com_local=np.array([c_torso, c_sg] + [p[1] for p in segments] + [c_rkt]),
                    inertia_local=inertia, g=g, subject=f"{sex}, {stature:.2f} m, {M:.0f} kg (de Leva 1996)")
+
+
+def _anatomical_segments(seg, diag, L, scale):
+    """``[(mass, com, inertia)]`` of de Leva's upper arm, forearm and hand as separate bodies
+    (``arm14``): each along ``-z`` of its own frame from its proximal joint centre, lengths
+    ``L_upper_arm``, ``L_forearm`` (the model's) and the stature-scaled hand; radii (sagittal,
+    transverse, longitudinal) about the frame's (y, x, z)."""
+    out = []
+    for name, length in (("upper_arm", L["upper_arm"]), ("forearm", L["forearm"]), ("hand", None)):
+        m, l_ref, f, r = seg(name)
+        ll = l_ref * scale if length is None else length
+        if length is None and f * ll >= L["hand"]:
+            raise DataFileError(f"body.toml: the hand's centre of mass ({f * ll:.3f} m) must lie "
+                                f"between the wrist and the grip (L_hand = {L['hand']} m)")
+        out.append((m, np.array([0.0, 0.0, -f * ll]), diag(m, ll, r, (1, 0, 2))))
+    return out
 
 
 def _straight_arm(seg, scale_arm, hand_scale):
