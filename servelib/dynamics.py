@@ -484,12 +484,15 @@ def _body_consts(body: BodyParams):
     return (body.masses[None, :, None], body.com_local, body.inertia_local, body.g[:, None, None])
 
 
-def _exact_block(ch, body_c, qc, qdc, qddc, work=None):
+def _exact_block(ch, body_c, qc, qdc, qddc, work=None, a_root=None):
     """(2, 12, N) chain-ordered [tau_in, tau_g] for one block of samples (exact path).
 
     ``work``: dict of work arrays kept by the caller across blocks of one call
     (:func:`servelib.kinematics.work_array`): every block writes into the same, already-mapped
     memory instead of allocating (and page-faulting) fresh temporaries; the result lives there too.
+    ``a_root``: (3, N) world acceleration of the root (m/s^2) or ``None``; it adds
+    ``n_j . (sum_k m_k (G_k - o_j)) x a_root`` to ``tau_in``: the gravity term with ``-g``
+    replaced by ``a_root`` (every body's centre of mass accelerates by ``a_root`` more).
     """
     m, c_loc, I_loc, g = body_c
     Rb, ob, d, axis, o = chain_frames(ch, qc, work=work)  # Rb (5, 3col, 3row, N)
@@ -555,7 +558,14 @@ def _exact_block(ch, body_c, qc, qdc, qddc, work=None):
     np.subtract(Wg[:3], PQ[:, :ng], out=Mo[:, 0])
     Mo[:, 1] = PQ[:, ng:]
     # tau_j = n_j . (moment of the distal bodies' wrench about o_j)   (Eq. projection)
-    return np.einsum("cjn,cxjn->xjn", axis, Mo[:, :, ch.grp], out=buf("tau", 2, J))
+    tau = np.einsum("cjn,cxjn->xjn", axis, Mo[:, :, ch.grp], out=buf("tau", 2, J))
+    if a_root is not None:  # the root's acceleration: sum m_k (G_k - o_g) x a_root, as gravity
+        Qr = buf("Qr", 5, 1)
+        Qr[:3, 0] = a_root
+        Qr[3:] = Qr[:2]
+        PQr = _cross5(P[:, ng:], Qr, out=buf("PQr", 3, ng), tmp=buf("tmp5", 3, ng))
+        tau[0] += np.einsum("cjn,cjn->jn", axis, PQr[:, ch.grp])
+    return tau
 
 
 def _check_joint_array(name, x, nj=N_JOINTS):
@@ -582,17 +592,24 @@ def _result(tx, method, h=None):
     return Torques(tau=tau_in + tau_g, tau_in=tau_in, tau_g=tau_g, method=method, h=h)
 
 
-def inverse_dynamics(model: ChainModel, body: BodyParams, q, qd, qdd) -> Torques:
+def inverse_dynamics(model: ChainModel, body: BodyParams, q, qd, qdd, a_root=None) -> Torques:
     """Joint torques of Sec. 5 with exact kinematics (virtual-power projection, Eq. projection).
 
     Parameters
     ----------
     model : ChainModel
-        The 12-DOF chain (Sec. 2).
+        The chain (Sec. 2; ``paper12`` has 12 joints and five bodies).
     body : BodyParams
-        Masses, centres of mass and inertias of the five bodies (Sec. 5.1) and ``g``.
-    q, qd, qdd : array_like (N, 12) or (12,)
-        Joint angles (rad), velocities (rad/s) and accelerations (rad/s^2), paper order.
+        Masses, centres of mass and inertias of the chain's bodies (Sec. 5.1) and ``g``.
+    q, qd, qdd : array_like (N, n_joints) or (n_joints,)
+        Joint angles (rad), velocities (rad/s) and accelerations (rad/s^2), joint-number order
+        (the paper's on ``paper12``).
+    a_root : array_like (N, 3) or (3,), optional
+        World (body-frame) acceleration of the chain's root, the hip, m/s^2: a prescribed
+        translation of the hip (e.g. a vertical hip drive), which does not rotate the chain. Every
+        centre of mass accelerates by ``a_root`` more, so ``tau_in`` gains
+        ``n_i . sum_k (G_k - o_i) x m_k a_root``: the gravity term with ``g`` replaced by
+        ``-a_root`` (``tau_g`` stays pure gravity). ``None`` (default): the hip stands still.
 
     Returns
     -------
@@ -620,12 +637,17 @@ def inverse_dynamics(model: ChainModel, body: BodyParams, q, qd, qdd) -> Torques
     ch = _chain(model)
     bc = _body_consts(body)
     n = q.shape[0]
+    if a_root is not None:
+        a_root = as_finite_array("a_root", a_root)
+        if a_root.shape not in ((3,), (n, 3)):
+            raise InputError(f"a_root must have shape ({n}, 3) or (3,) (root acceleration, m/s^2), got {a_root.shape}")
+        a_root = np.ascontiguousarray(np.broadcast_to(a_root, (n, 3)).T)
     tau_in, tau_g = np.empty((n, ch.n)), np.empty((n, ch.n))
     work, starts = thread_work("inverse_dynamics"), blocks(n, CHUNK)  # work arrays shared by the blocks
     for a in starts:  # chain-ordered, samples last, one block at a time
         b = min(n, a + starts.step)
         qc, qdc, qddc = (x[a:b].T[ch.to_chain] for x in (q, qd, qdd))
-        tx = _exact_block(ch, bc, qc, qdc, qddc, work)
+        tx = _exact_block(ch, bc, qc, qdc, qddc, work, None if a_root is None else a_root[:, a:b])
         tau_in[a:b] = tx[0, ch.to_paper].T
         tau_g[a:b] = tx[1, ch.to_paper].T
     return Torques(tau=tau_in + tau_g, tau_in=tau_in, tau_g=tau_g, method="exact")

@@ -108,3 +108,43 @@ def test_unknown_body_set_is_an_input_error():
     bad = dataclasses.replace(ARM14, bodies=("torso", "clavicle", "humerus", "forearm", "hand", "racket"))
     with pytest.raises(InputError, match="model.bodies"):
         BodyParams.from_data(bad)
+
+
+# --------------------------------------------------------------------------------------------------
+# Prescribed root (hip) acceleration
+# --------------------------------------------------------------------------------------------------
+def _states(nj, n, seed):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-2.0, 2.0, (n, nj)), rng.normal(0.0, 6.0, (n, nj)), rng.normal(0.0, 60.0, (n, nj))
+
+
+@pytest.mark.parametrize("chain", [PAPER12, ARM14], ids=["paper12", "arm14"])
+def test_constant_root_acceleration_equals_gravity_minus_it(chain):
+    """Einstein's equivalence for a translating root: a hip accelerating by a constant ``a`` is
+    the still hip under gravity ``g - a`` (the total torque), while tau_g stays gravity's."""
+    import dataclasses
+
+    b = BodyParams.from_data(chain)
+    q, qd, qdd = _states(chain.n_joints, 1700, 3)  # more than one block of the exact path
+    a = np.array([0.4, -1.1, 6.5])
+    T = dynamics.inverse_dynamics(chain, b, q, qd, qdd, a_root=a)
+    T_eq = dynamics.inverse_dynamics(chain, dataclasses.replace(b, g=b.g - a), q, qd, qdd)
+    T0 = dynamics.inverse_dynamics(chain, b, q, qd, qdd)
+    scale = np.abs(T.tau).max()
+    assert np.abs(T.tau - T_eq.tau).max() <= 1e-12 * scale
+    np.testing.assert_array_equal(T.tau_g, T0.tau_g)
+    assert np.abs(T.tau - T.tau_in - T.tau_g).max() == 0.0
+    # a per-sample a_root (N, 3) equal to the constant gives the same numbers
+    T_rows = dynamics.inverse_dynamics(chain, b, q, qd, qdd, a_root=np.tile(a, (len(q), 1)))
+    np.testing.assert_array_equal(T_rows.tau, T.tau)
+
+
+def test_root_acceleration_shape_is_checked():
+    from servelib.errors import InputError
+
+    b = BodyParams.from_data(ARM14)
+    q, qd, qdd = _states(14, 4, 0)
+    with pytest.raises(InputError, match="a_root"):
+        dynamics.inverse_dynamics(ARM14, b, q, qd, qdd, a_root=np.zeros((3, 3)))
+    with pytest.raises(InputError, match="a_root"):
+        dynamics.inverse_dynamics(ARM14, b, q, qd, qdd, a_root=[0.0, np.nan, 1.0])
