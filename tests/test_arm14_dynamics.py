@@ -133,7 +133,7 @@ def test_constant_root_acceleration_equals_gravity_minus_it(chain):
     scale = np.abs(T.tau).max()
     assert np.abs(T.tau - T_eq.tau).max() <= 1e-12 * scale
     np.testing.assert_array_equal(T.tau_g, T0.tau_g)
-    assert np.abs(T.tau - T.tau_in - T.tau_g).max() == 0.0
+    np.testing.assert_array_equal(T.tau, T.tau_in + T.tau_g)
     # a per-sample a_root (N, 3) equal to the constant gives the same numbers
     T_rows = dynamics.inverse_dynamics(chain, b, q, qd, qdd, a_root=np.tile(a, (len(q), 1)))
     np.testing.assert_array_equal(T_rows.tau, T.tau)
