@@ -59,13 +59,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "other than paper writes by default into <out>/laws/<law>")
     r.add_argument("--no-ghost", action="store_true",
                    help="skip the forward-dynamics replay drawn as a ghost in the recordings (about 1 s per serve)")
-    m = sub.add_parser("model", help="export the 12-DOF chain")
+    m = sub.add_parser("model", help="export a chain (default: the paper's 12-DOF chain)")
     fmt = m.add_mutually_exclusive_group(required=True)
     fmt.add_argument("--urdf", metavar="FILE", type=_folder, help="write the chain as URDF to FILE")
     fmt.add_argument("--mjcf", metavar="FILE", type=_folder, help="write the chain as MuJoCo MJCF to FILE")
     m.add_argument("--serve", choices=SERVES, default=None,
                    help="put the hip where this serve's impact-posture IK puts it (default: the standing hip height)")
     m.add_argument("--mode", choices=MODES, default=None, help="the serve's mode (with --serve; default: paper)")
+    m.add_argument("--chain", default=None, help="chain of data/chains/ to export (default: paper12)")
     e = sub.add_parser("export", help="export one serve for another tool")
     e.add_argument("tool", choices=("opensim",), help="opensim: .osim model, .mot motion, .sto generalized forces")
     e.add_argument("dir", metavar="DIR", type=_folder, help="output folder")
@@ -182,9 +183,9 @@ def _run(args) -> None:
         from servelib import mjcf, urdf
 
         if args.mjcf is not None:
-            mjcf.write_mjcf(args.mjcf, serve=args.serve, mode=args.mode)
+            mjcf.write_mjcf(args.mjcf, serve=args.serve, mode=args.mode, chain=args.chain)
         else:
-            urdf.write_urdf(args.urdf, serve=args.serve, mode=args.mode)
+            urdf.write_urdf(args.urdf, serve=args.serve, mode=args.mode, chain=args.chain)
     elif args.command == "serve":
         from servelib import serve
 

@@ -1,11 +1,14 @@
-"""The 12-DOF chain of Section 2 with the bodies of Section 5 as MuJoCo MJCF (``servelib model --mjcf``).
+"""A chain (default: the 12-DOF chain of Section 2) with the bodies of Section 5 as MuJoCo MJCF
+(``servelib model --mjcf FILE [--chain NAME]``).
 
 MuJoCo rejects moving bodies without mass, so the file has one MuJoCo body per servelib body
-(:data:`servelib.kinematics.BODIES`) holding all the hinges that lead to it: MuJoCo composes the
+(the chain's ``model.bodies``; :data:`servelib.kinematics.BODIES` on ``paper12``) holding all the
+hinges that lead to it: MuJoCo composes the
 hinges of one body in the order listed, each about its axis as moved by the hinges before it,
 ``R_body = R_parent R_pos Rot(a_1, q_1) Rot(a_2, q_2) ...``, which is the serial form
 ``R_child = R_parent R0 Rot(axis, theta)`` of :mod:`servelib.kinematics` when the joints in between
-have no offset. Per body:
+have no offset. Per body on ``paper12`` (joints ``theta_<n>``; another chain's are ``joint_<n>``,
+:func:`servelib.urdf.joint_name`):
 
 ========  ===========================  ==========================================================
 body      hinges (paper numbers)       body ``pos`` in the parent body (m)
@@ -50,8 +53,9 @@ import numpy as np
 from servelib.dynamics import BodyParams
 from servelib.errors import InputError
 from servelib.io import atomic_write_text
-from servelib.kinematics import BODIES, BODY_FRAME_JOINT, CHAIN_ORDER, ChainModel
-from servelib.urdf import check_output_file, joint_name, mapping_path, placed_serve
+from servelib.kinematics import ChainModel
+from servelib.urdf import (chain_header, check_body, check_output_file, is_paper_chain, joint_name,
+                           mapping_path, placed_serve)
 
 #: Radius (m) of the capsules drawn for each body. Drawing only: no contact, no mass.
 VIEW_RADIUS = 0.02
@@ -99,11 +103,12 @@ def _angle_about(R0, axis) -> float | None:
 
 
 def body_groups(model: ChainModel) -> list:
-    """Chain positions of the joints of each MuJoCo body, :data:`BODIES` order.
+    """Chain positions of the joints of each MuJoCo body, ``model.bodies`` order.
 
     Raises :class:`InputError` if a joint inside a group has an offset or a pre-rotation that is
     not about its own axis (then MuJoCo would need a massless body in between)."""
-    fb = [CHAIN_ORDER.index(BODY_FRAME_JOINT[b]) for b in BODIES]
+    bodies = tuple(model.bodies)
+    fb = [model.chain_order.index(model.body_frame_joint[b]) for b in bodies]
     groups, start = [], 0
     for k, end in enumerate(fb):
         g = list(range(start, end + 1))
@@ -111,10 +116,11 @@ def body_groups(model: ChainModel) -> list:
             jt = model.joints[j]
             if jt.parent != j - 1 or np.any(np.asarray(jt.p0) != 0.0) or (
                     not np.allclose(jt.R0, np.eye(3), atol=0) and _angle_about(jt.R0, jt.axis) is None):
-                raise InputError(f"joint theta_{jt.number} inside body {BODIES[k]} needs an offset or a "
+                raise InputError(f"joint {joint_name(jt.number, model)} inside body {bodies[k]} needs an offset or a "
                                  "pre-rotation off its axis: not representable as hinges of one MuJoCo body")
         if model.joints[g[0]].parent != (g[0] - 1):
-            raise InputError(f"joint theta_{model.joints[g[0]].number} does not follow its predecessor in the chain")
+            raise InputError(f"joint {joint_name(model.joints[g[0]].number, model)} does not follow its "
+                             "predecessor in the chain")
         groups.append(g)
         start = end + 1
     return groups
@@ -129,18 +135,19 @@ def _segment_end(model: ChainModel, k: int, groups) -> np.ndarray:
 
 def chain_to_mjcf(model: ChainModel, body: BodyParams, name: str = "servelib_serve_chain",
                   keyframes: dict | None = None) -> str:
-    """The chain and its five bodies as MJCF XML (a string). See the module docstring.
+    """The chain and its bodies as MJCF XML (a string). See the module docstring.
 
-    ``keyframes``: optional ``{name: q}`` with ``q`` (12,) joint angles (rad, paper order),
-    written as MJCF ``<key>`` s (e.g. the swing's start and impact postures).
+    ``keyframes``: optional ``{name: q}`` with ``q`` (n_joints,) joint angles (rad, joint-number
+    order), written as MJCF ``<key>`` s (e.g. the swing's start and impact postures).
     """
-    if not isinstance(body, BodyParams):
-        raise InputError(f"body must be a BodyParams, got {type(body).__name__}")
+    check_body(model, body)
+    bodies = tuple(model.bodies)
     groups = body_groups(model)
+    coords = "the paper's angles" if is_paper_chain(model) else "the chain's joint angles"
     lines = ['<?xml version="1.0"?>',
-             f'<!-- servelib: 12-DOF serve chain (Sec. 2) with the bodies of Sec. 5; convention '
-             f'"{model.convention}"; {body.subject}; hip at {_f(model.r_hip_B)} m. qpos = the paper\'s '
-             'angles (rad); see the mapping file beside this one. -->',
+             f'<!-- servelib: {chain_header(model)} with the bodies of Sec. 5; convention '
+             f'"{model.convention}"; {body.subject}; hip at {_f(model.r_hip_B)} m. qpos = {coords} '
+             '(rad); see the mapping file beside this one. -->',
              f'<mujoco model="{name}">',
              '  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>',
              f'  <option gravity="{_f(body.g)}" timestep="{TIMESTEP!r}" integrator="RK4">',
@@ -153,7 +160,7 @@ def chain_to_mjcf(model: ChainModel, body: BodyParams, name: str = "servelib_ser
         first = model.joints[g[0]]
         pos = np.asarray(first.p0, float) + (np.asarray(model.r_hip_B, float) if first.parent < 0 else 0.0)
         quat = "" if np.array_equal(first.R0, np.eye(3)) else f' quat="{_f(quat_from_matrix(first.R0))}"'
-        lines.append(f'{indent}<body name="{BODIES[k]}" pos="{_f(pos)}"{quat}>')
+        lines.append(f'{indent}<body name="{bodies[k]}" pos="{_f(pos)}"{quat}>')
         Ik = body.inertia_local[k]
         lines.append(f'{indent}  <inertial pos="{_f(body.com_local[k])}" mass="{_f(body.masses[k])}" '
                      f'fullinertia="{_f([Ik[0, 0], Ik[1, 1], Ik[2, 2], Ik[0, 1], Ik[0, 2], Ik[1, 2]])}"/>')
@@ -162,8 +169,8 @@ def chain_to_mjcf(model: ChainModel, body: BodyParams, name: str = "servelib_ser
             ref = ""
             if j != g[0] and not np.array_equal(jt.R0, np.eye(3)):
                 ref = f' ref="{-_angle_about(jt.R0, jt.axis)!r}"'  # R0 Rot(a, q) = Rot(a, q - ref)
-            lines.append(f'{indent}  <joint name="{joint_name(jt.number)}" pos="0 0 0" axis="{_f(jt.axis)}"{ref}/>')
-        lines.append(f'{indent}  <geom name="{BODIES[k]}_segment" fromto="0 0 0 {_f(_segment_end(model, k, groups))}"/>')
+            lines.append(f'{indent}  <joint name="{joint_name(jt.number, model)}" pos="0 0 0" axis="{_f(jt.axis)}"{ref}/>')
+        lines.append(f'{indent}  <geom name="{bodies[k]}_segment" fromto="0 0 0 {_f(_segment_end(model, k, groups))}"/>')
         if k == len(groups) - 1:
             lines.append(f'{indent}  <site name="racket_head" pos="{_f(model.head_local)}"/>')
         indent += "  "
@@ -175,9 +182,9 @@ def chain_to_mjcf(model: ChainModel, body: BodyParams, name: str = "servelib_ser
         lines.append('  <keyframe>')
         for kname, q in keyframes.items():
             q = np.asarray(q, float)
-            if q.shape != (len(CHAIN_ORDER),) or not np.all(np.isfinite(q)):
-                raise InputError(f"keyframe {kname!r} must be {len(CHAIN_ORDER)} finite joint angles (rad), got shape {q.shape}")
-            qpos = q[[n - 1 for n in CHAIN_ORDER]]  # qpos order = chain order, qpos = theta
+            if q.shape != (model.n_joints,) or not np.all(np.isfinite(q)):
+                raise InputError(f"keyframe {kname!r} must be {model.n_joints} finite joint angles (rad), got shape {q.shape}")
+            qpos = q[[n - 1 for n in model.chain_order]]  # qpos order = chain order, qpos = theta
             lines.append(f'    <key name="{kname}" qpos="{_f(qpos)}"/>')
         lines.append('  </keyframe>')
     lines.append('</mujoco>')
@@ -185,11 +192,13 @@ def chain_to_mjcf(model: ChainModel, body: BodyParams, name: str = "servelib_ser
 
 
 def joint_mapping(model: ChainModel, body: BodyParams | None = None, placement: dict | None = None) -> dict:
-    """Paper angle -> MuJoCo ``qpos``, per joint: ``qpos[address] = sign * theta + offset`` (rad).
+    """Chain angle -> MuJoCo ``qpos``, per joint: ``qpos[address] = sign * theta + offset`` (rad).
 
     ``address`` is the joint's index in ``qpos`` (and ``qvel``, ``qfrc_*``): the order of the
-    hinges in the file, i.e. :data:`servelib.kinematics.CHAIN_ORDER`. ``ref`` (rad) is the
-    hinge's MJCF ``ref``: MuJoCo rotates by ``qpos - ref`` about the axis.
+    hinges in the file, i.e. the chain order (``model.chain_order``). ``ref`` (rad) is the
+    hinge's MJCF ``ref``: MuJoCo rotates by ``qpos - ref`` about the axis. Entries name the
+    paper's joint (``paper_joint``) on ``paper12``, else the chain's joint number (``joint``) and
+    its ``label``.
     """
     groups = body_groups(model)
     refs = {}
@@ -198,13 +207,21 @@ def joint_mapping(model: ChainModel, body: BodyParams | None = None, placement: 
             jt = model.joints[j]
             if not np.array_equal(jt.R0, np.eye(3)):
                 refs[jt.number] = -_angle_about(jt.R0, jt.axis)
-    out = {"formula": "qpos[address] = sign * theta_paper + offset (rad)",
-           "convention": model.convention,
-           "root": "fixed: the world body is the body-frame origin; body 'torso' (joint theta_3) sits at the hip r_hip_B",
-           "r_hip_B": [float(v) for v in model.r_hip_B],
-           "joints": [{"paper_joint": n, "mujoco_joint": joint_name(n), "address": CHAIN_ORDER.index(n),
-                       "sign": 1, "offset": 0.0, "ref": float(refs.get(n, 0.0))}
-                      for n in range(1, len(CHAIN_ORDER) + 1)]}
+    order = tuple(model.chain_order)
+    root = f"body '{model.bodies[0]}' (joint {joint_name(order[0], model)})"
+    if is_paper_chain(model):
+        out = {"formula": "qpos[address] = sign * theta_paper + offset (rad)"}
+        joints = [{"paper_joint": n, "mujoco_joint": joint_name(n), "address": order.index(n),
+                   "sign": 1, "offset": 0.0, "ref": float(refs.get(n, 0.0))} for n in range(1, len(order) + 1)]
+    else:
+        out = {"formula": "qpos[address] = sign * q_chain + offset (rad)", "chain": model.name}
+        joints = [{"joint": n, "label": lab, "mujoco_joint": joint_name(n, model), "address": order.index(n),
+                   "sign": 1, "offset": 0.0, "ref": float(refs.get(n, 0.0))}
+                  for n, lab in zip(range(1, len(order) + 1), model.labels)]
+    out.update({"convention": model.convention,
+                "root": f"fixed: the world body is the body-frame origin; {root} sits at the hip r_hip_B",
+                "r_hip_B": [float(v) for v in model.r_hip_B],
+                "joints": joints})
     if body is not None:
         out["gravity"] = [float(v) for v in body.g]
     if placement is not None:
@@ -212,9 +229,11 @@ def joint_mapping(model: ChainModel, body: BodyParams | None = None, placement: 
     return out
 
 
-def write_mjcf(path, convention: str | None = None, serve: str | None = None, mode: str | None = None) -> Path:
-    """Write the chain and the bodies of ``data/body.toml`` as MJCF to ``path`` and the joint
-    mapping to ``<path>.mapping.json`` (both atomically).
+def write_mjcf(path, convention: str | None = None, serve: str | None = None, mode: str | None = None,
+               chain: str | None = None) -> Path:
+    """Write the chain ``chain`` (``data/chains/<chain>.toml``, default ``paper12``) and the bodies
+    of ``data/body.toml`` as MJCF to ``path`` and the joint mapping to ``<path>.mapping.json``
+    (both atomically).
 
     Without ``serve`` the hip is at ``lengths.hip_height`` (``data/kinematics.toml``, convention
     ``convention``); with ``serve`` (``mode`` default ``"paper"``) where that serve's IK put it
@@ -222,7 +241,7 @@ def write_mjcf(path, convention: str | None = None, serve: str | None = None, mo
     the folder does not exist.
     """
     p = check_output_file(path, "mjcf")
-    model, body, place, result = placed_serve(convention, serve, mode)
+    model, body, place, result = placed_serve(convention, serve, mode, chain)
     keys = None if result is None else {"swing_start": result.q[0], "impact": result.q[-1]}
     atomic_write_text(p, chain_to_mjcf(model, body, keyframes=keys))
     atomic_write_text(mapping_path(p), json.dumps(joint_mapping(model, body, place), indent=2) + "\n")

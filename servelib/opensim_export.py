@@ -2,10 +2,11 @@
 
 Three files in ``DIR`` (``<stem> = serve_<serve>_<mode>``):
 
-* ``<stem>.osim``: the 12-DOF chain of Sec. 2 with the bodies of Sec. 5 as an OpenSim 4 model.
+* ``<stem>.osim``: the 12-DOF chain of Sec. 2 (or any chain of ``data/chains/``, :func:`chain_to_osim`)
+  with the bodies of Sec. 5 as an OpenSim 4 model.
   The joints leading to each body are one or two ``CustomJoint`` s (:func:`joint_runs`) whose
   ``rotation1..3`` are the servelib joints in chain order, each a ``Coordinate`` ``theta_<n>``
-  equal to the paper's angle (rad) through ``LinearFunction`` ``1 phi``: OpenSim composes them as
+  equal to the paper's angle (rad; ``joint_<n>`` on another chain) through ``LinearFunction`` ``1 phi``: OpenSim composes them as
   a body-fixed sequence, ``R_child = R_parent R_offset Rot(a_1, q_1 + phi_1) Rot(a_2, ...) ...``,
   which is the serial form ``R_child = R_parent R0 Rot(axis, theta)`` of
   :mod:`servelib.kinematics` (``phi = 0`` except the elbow, whose pre-rotation
@@ -43,8 +44,8 @@ import numpy as np
 from servelib.dynamics import BodyParams
 from servelib.errors import InputError
 from servelib.io import atomic_write_text
-from servelib.kinematics import BODIES, BODY_FRAME_JOINT, CHAIN_ORDER, N_JOINTS, ChainModel, perp_basis, rodrigues
-from servelib.urdf import joint_name, serve_chain
+from servelib.kinematics import N_JOINTS, ChainModel, perp_basis, rodrigues
+from servelib.urdf import chain_header, check_body, is_paper_chain, joint_name, serve_chain
 
 
 def _f(x) -> str:
@@ -84,9 +85,11 @@ def joint_runs(model: ChainModel) -> list:
     the joints of a run have no offset between them. OpenSim refuses collinear axes in one joint
     and Simbody two massless bodies in a row, so each body's joints form at most two runs: the
     last up to three joints with pairwise non-collinear axes ending at the body, the rest ending
-    at one massless body ``link_after_theta_<n>``. Raises :class:`InputError` where that fails.
+    at one massless body ``link_after_theta_<n>`` (``link_after_joint_<n>`` on a chain other than
+    ``paper12``). Raises :class:`InputError` where that fails.
     """
-    fb = [CHAIN_ORDER.index(BODY_FRAME_JOINT[b]) for b in BODIES]
+    bodies = tuple(model.bodies)
+    fb = [model.chain_order.index(model.body_frame_joint[b]) for b in bodies]
     runs, start = [], 0
     for k, end in enumerate(fb):
         seg, tail = list(range(start, end + 1)), []
@@ -103,24 +106,26 @@ def joint_runs(model: ChainModel) -> list:
         for j in head[1:] + tail[1:]:
             jt = model.joints[j]
             if np.any(np.asarray(jt.p0) != 0.0) or _about_own_axis(jt.R0, jt.axis) is None or jt.parent != j - 1:
-                raise InputError(f"joint theta_{jt.number} of body {BODIES[k]} cannot be written as an OpenSim CustomJoint")
+                raise InputError(f"joint {joint_name(jt.number, model)} of body {bodies[k]} cannot be written as "
+                                 "an OpenSim CustomJoint")
         if head:
             if len(head) > 3 or any(abs(abs(np.dot(model.joints[a].axis, model.joints[b].axis)) - 1) <= 1e-9
                                     for a in head for b in head if a < b):
-                raise InputError(f"the joints of body {BODIES[k]} need more than two OpenSim CustomJoints")
-            runs.append((head, f"link_after_{joint_name(model.joints[head[-1]].number)}"))
-        runs.append((tail, BODIES[k]))
+                raise InputError(f"the joints of body {bodies[k]} need more than two OpenSim CustomJoints")
+            runs.append((head, f"link_after_{joint_name(model.joints[head[-1]].number, model)}"))
+        runs.append((tail, bodies[k]))
         start = end + 1
     return runs
 
 
 def chain_markers(model: ChainModel) -> dict:
     """Markers of the model, ``name: (body, location in the body frame, m)``: the chain points of
-    :meth:`servelib.kinematics.ChainState.points` (hip, sternum, shoulder, wrist, grip: the body
-    origins) and the racket-head centre ``racket_head`` (Eq. 10), so the GUI draws the chain."""
-    z = np.zeros(3)
-    return {"hip": ("torso", z), "sternum": ("clavicle", z), "shoulder": ("arm", z), "wrist": ("hand", z),
-            "grip": ("racket", z), "racket_head": ("racket", np.asarray(model.head_local, float))}
+    :meth:`servelib.kinematics.ChainState.points` (the body origins, ``model.points``; on
+    ``paper12`` hip, sternum, shoulder, wrist, grip) and the racket-head centre ``racket_head``
+    (Eq. 10) on the last body, so the GUI draws the chain."""
+    out = {pt: (b, np.zeros(3)) for pt, b in zip(model.points, model.bodies)}
+    out["racket_head"] = (model.bodies[-1], np.asarray(model.head_local, float))
+    return out
 
 
 def _frame(name, parent, translation, R):
@@ -150,27 +155,31 @@ def chain_to_osim(model: ChainModel, body: BodyParams, lower, upper, default=Non
                   name: str = "servelib_serve_chain") -> str:
     """The chain and its bodies as an OpenSim 4 model (``.osim`` XML string).
 
-    ``lower``, ``upper`` (12,): coordinate ranges (rad, paper order); ``default`` (12,): default
-    coordinate values (rad, paper order; zeros if ``None``). See the module docstring.
+    ``lower``, ``upper`` (n_joints,): coordinate ranges (rad, joint-number order); ``default``
+    (n_joints,): default coordinate values (rad; zeros if ``None``). See the module docstring.
     """
-    if not isinstance(body, BodyParams):
-        raise InputError(f"body must be a BodyParams, got {type(body).__name__}")
+    check_body(model, body)
+    NJ = model.n_joints
+    bodies = tuple(model.bodies)
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    default = np.zeros(N_JOINTS) if default is None else np.asarray(default, float)
+    default = np.zeros(NJ) if default is None else np.asarray(default, float)
     for nm, a in (("lower", lower), ("upper", upper), ("default", default)):
-        if a.shape != (N_JOINTS,) or not np.all(np.isfinite(a)):
-            raise InputError(f"{nm} must be {N_JOINTS} finite angles (rad), got shape {a.shape}")
+        if a.shape != (NJ,) or not np.all(np.isfinite(a)):
+            raise InputError(f"{nm} must be {NJ} finite angles (rad), got shape {a.shape}")
     runs = joint_runs(model)
+    coords = ("Coordinates theta_n are the paper's angles (rad)." if is_paper_chain(model) else
+              "Coordinates joint_n are the chain's joint angles (rad): "
+              + "; ".join(f"{n} {lab}" for n, lab in enumerate(model.labels, start=1)) + ".")
     out = ['<?xml version="1.0" encoding="UTF-8" ?>', '<OpenSimDocument Version="40600">',
            f'  <Model name="{escape(name)}">',
-           f'    <!-- servelib: 12-DOF serve chain (Sec. 2) with the bodies of Sec. 5; convention '
+           f'    <!-- servelib: {escape(chain_header(model))} with the bodies of Sec. 5; convention '
            f'"{escape(model.convention)}"; {escape(body.subject)}; hip at {_f(model.r_hip_B)} m. '
-           'Coordinates theta_n are the paper\'s angles (rad). -->',
+           f'{escape(coords).replace("--", "- -")} -->',
            '    <Ground name="ground"/>', f'    <gravity>{_f(body.g)}</gravity>',
            '    <BodySet name="bodyset">', '      <objects>']
     for _, lk in runs:
-        if lk in BODIES:
-            k = BODIES.index(lk)
+        if lk in bodies:
+            k = bodies.index(lk)
             Ik = body.inertia_local[k]
             m, c = body.masses[k], body.com_local[k]
             inertia = [Ik[0, 0], Ik[1, 1], Ik[2, 2], Ik[0, 1], Ik[0, 2], Ik[1, 2]]
@@ -190,7 +199,7 @@ def chain_to_osim(model: ChainModel, body: BodyParams, lower, upper, default=Non
                 f'          <socket_child_frame>{child}_offset</socket_child_frame>', '          <coordinates>']
         for j in run:
             i = model.joints[j].number - 1
-            out += [f'            <Coordinate name="{joint_name(i + 1)}">',
+            out += [f'            <Coordinate name="{joint_name(i + 1, model)}">',
                     f'              <default_value>{_f(default[i])}</default_value>',
                     f'              <range>{_f([lower[i], upper[i]])}</range>',
                     '              <clamped>false</clamped>', '              <locked>false</locked>',
@@ -202,7 +211,7 @@ def chain_to_osim(model: ChainModel, body: BodyParams, lower, upper, default=Non
         axes = [np.asarray(model.joints[j].axis, float) for j in run]
         for r, j in enumerate(run):  # R0 Rot(a, theta) = Rot(a, theta + phi) inside a run
             phi = 0.0 if r == 0 else _about_own_axis(model.joints[j].R0, model.joints[j].axis)
-            out += _transform_axis(f"rotation{r + 1}", joint_name(model.joints[j].number), axes[r],
+            out += _transform_axis(f"rotation{r + 1}", joint_name(model.joints[j].number, model), axes[r],
                                    f'<LinearFunction name="function"><coefficients>1 {phi!r}</coefficients></LinearFunction>')
         const = '<Constant name="function"><value>0</value></Constant>'
         for r, ax in enumerate(_spare_axes(axes), start=len(run)):
@@ -232,9 +241,12 @@ def storage_text(name: str, t, columns: list, values, in_degrees: bool) -> str:
     return "\n".join(lines) + "\n"
 
 
-def coordinate_names() -> list:
-    """Coordinate names in the paper's order: ``theta_1 .. theta_12``."""
-    return [joint_name(n) for n in range(1, N_JOINTS + 1)]
+def coordinate_names(model: ChainModel | None = None) -> list:
+    """Coordinate names in joint-number order: ``theta_1 .. theta_12`` on the paper's chain
+    (default), ``joint_1 .. joint_<n>`` on another ``model``."""
+    if model is None:
+        return [joint_name(n) for n in range(1, N_JOINTS + 1)]
+    return [joint_name(n, model) for n in range(1, model.n_joints + 1)]
 
 
 def export_result(folder, r) -> dict:
@@ -248,7 +260,7 @@ def export_result(folder, r) -> dict:
         raise InputError(f"export folder '{folder}' is a file, not a folder")
     lim = ik.IKParams.from_data(r.model.convention)
     stem = f"serve_{r.serve}_{r.mode}"
-    names = coordinate_names()
+    names = coordinate_names(r.model)
     paths = {"model": folder / f"{stem}.osim", "motion": folder / f"{stem}.mot", "forces": folder / f"{stem}.sto"}
     atomic_write_text(paths["model"], chain_to_osim(r.model, r.body, lim.lower, lim.upper, r.q[0], name=stem))
     atomic_write_text(paths["motion"], storage_text(f"{stem}_motion", r.t, names, np.rad2deg(r.q), True))
