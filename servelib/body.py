@@ -38,7 +38,7 @@ import numpy as np
 
 from servelib.dynamics import SEXES, BodyParams
 from servelib.errors import InputError, check_range
-from servelib.kinematics import CHAIN_ORDER, ChainModel, Joint
+from servelib.kinematics import CHAIN_ORDER, DEFAULT_CHAIN, ChainModel, Joint, load_chain
 from servelib.params import load
 
 HANDS = ("right", "left")
@@ -46,9 +46,13 @@ HANDS = ("right", "left")
 MIRROR = np.diag([-1.0, 1.0, 1.0])
 #: Which joint (paper order) carries each length of ``ChainModel.lengths`` as its offset ``p0``.
 LENGTH_JOINT = {5: "torso", 6: "clavicle", 10: "distal_arm", 11: "hand"}
-#: de Leva (1996) segments each chain length is proportioned on (``None``: stature only).
+#: de Leva (1996) segments each chain length is proportioned on (``None``: stature only), for the
+#: lengths of every chain (``paper12``'s lumped ``distal_arm``, ``arm14``'s ``upper_arm`` and
+#: ``forearm``); a length not named here scales with stature only, the racket (equipment) not at all.
 LENGTH_SEGMENTS = {"torso": ("trunk",), "clavicle": None, "distal_arm": ("upper_arm", "forearm"),
-                   "hand": ("hand",)}
+                   "upper_arm": ("upper_arm",), "forearm": ("forearm",), "hand": ("hand",)}
+#: Chain lengths that are equipment (kept by every player).
+EQUIPMENT = ("racket",)
 
 
 @dataclass(frozen=True)
@@ -85,17 +89,21 @@ class Player:
         return {"height": float(self.height), "mass": float(self.mass), "sex": self.sex, "hand": self.hand}
 
 
-def length_factors(player: Player) -> dict:
+def length_factors(player: Player, model: ChainModel | None = None) -> dict:
     """Factor on each ``ChainModel.lengths`` entry (and ``hip_height``) for ``player`` (1).
 
     ``H / H_subject`` times, for a woman, ``(l_F / H_F) / (l_M / H_M)`` with ``l`` the de Leva
     (1996, Table 4) length of the segment(s) the chain length is proportioned on
     (:data:`LENGTH_SEGMENTS`) and ``H_F``, ``H_M`` the samples' statures. The racket keeps 1.
+    ``model``: the chain whose lengths are meant (default the paper's, ``paper12``).
     """
     d = load("body")
     k = player.height / d.number("subject.stature", "m", 1.0, 2.5)
+    names = (("torso", "clavicle", "distal_arm", "hand") if model is None
+             else tuple(n for n in model.lengths if n not in EQUIPMENT))
     out = {"racket": 1.0, "hip_height": k}
-    for name, segs in LENGTH_SEGMENTS.items():
+    for name in names:
+        segs = LENGTH_SEGMENTS.get(name)
         if segs is None or player.sex == "male":
             out[name] = k
             continue
@@ -108,19 +116,29 @@ def length_factors(player: Player) -> dict:
     return out
 
 
+def length_joints(model: ChainModel) -> dict:
+    """``{joint number: length name}``: the length each joint's offset ``p0`` is (the chain file's
+    ``joint.<n>.offset``; :data:`LENGTH_JOINT` on ``paper12``)."""
+    if model.name == DEFAULT_CHAIN:
+        return dict(LENGTH_JOINT)
+    spec = load_chain(model.name)
+    return {int(k.split(".")[1]): spec.entries[k].value[0] for k in spec.keys("joint.") if k.endswith(".offset")}
+
+
 def scale_chain(model: ChainModel, factors: dict) -> ChainModel:
     """``model`` with its lengths times ``factors`` (``{length name or "hip_height": factor}``,
-    missing names keep 1): joint offsets (:data:`LENGTH_JOINT`), the racket-head distance and the
+    missing names keep 1): joint offsets (:func:`length_joints`), the racket-head distance and the
     hip height. Angles, axes and the court position are unchanged."""
     bad = set(factors) - set(model.lengths) - {"hip_height"}
     if bad:
         raise InputError(f"factors must name lengths among {sorted(model.lengths) + ['hip_height']}, got {sorted(bad)}")
     f = {n: check_range(f"factor {n}", v, 0.0, None, "1", lo_open=True) for n, v in factors.items()}
+    carries = length_joints(model)
     joints = []
     for j in model.joints:
-        name = LENGTH_JOINT.get(j.number)
+        name = carries.get(j.number)
         p0 = j.p0 if name is None else j.p0 * f.get(name, 1.0)
-        joints.append(Joint(j.number, j.parent, _ro(p0), j.R0, j.axis))
+        joints.append(Joint(j.number, j.parent, _ro(p0), j.R0, j.axis, j.label))
     lengths = {n: L * f.get(n, 1.0) for n, L in model.lengths.items()}
     return dataclasses.replace(model, joints=tuple(joints), lengths=lengths,
                                r_hip_B=_ro(model.r_hip_B * f.get("hip_height", 1.0)))
@@ -135,9 +153,11 @@ def scale_body(body: BodyParams, length: float, mass: float) -> BodyParams:
                       inertia_local=body.inertia_local * (m * k * k), g=body.g, subject=body.subject)
 
 
-def player_model(player: Player, convention: str | None = None) -> ChainModel:
-    """The chain of ``data/kinematics.toml`` scaled to ``player`` (:func:`length_factors`)."""
-    return scale_chain(ChainModel.from_data(convention), length_factors(player))
+def player_model(player: Player, convention: str | None = None, chain: str | None = None) -> ChainModel:
+    """The chain ``chain`` (default ``paper12``, with the lengths of ``data/kinematics.toml``)
+    scaled to ``player`` (:func:`length_factors`)."""
+    model = ChainModel.from_data(convention, chain=chain)
+    return scale_chain(model, length_factors(player, None if chain is None else model))
 
 
 def player_body(player: Player, model: ChainModel) -> BodyParams:
@@ -158,23 +178,60 @@ def contact_point(player: Player, model: ChainModel) -> np.ndarray:
 
 #: Sign of each joint angle and torque (paper order) of the mirrored chain written with the
 #: right-hander's local axes in the fixed court frame (module docstring): +1 for the joints about
-#: a local x axis (theta_2, theta_6, theta_8), -1 for the others.
+#: a local x axis (theta_2, theta_6, theta_8), -1 for the others (:func:`mirror_signs` of paper12).
 MIRROR_SIGNS = np.array([-1.0, 1.0, -1.0, -1.0, -1.0, 1.0, -1.0, 1.0, -1.0, -1.0, -1.0, -1.0])
+
+
+def mirror_signs(model: ChainModel) -> np.ndarray:
+    """Sign of each joint angle and torque (``q`` order) of :func:`mirror_chain`: ``-S a = s a`` for
+    a local axis ``a = +-e_k`` (``s = +1`` along ``x``, ``-1`` along ``y`` or ``z``); any other axis
+    raises :class:`InputError` (its reflection is not a multiple of itself)."""
+    S = MIRROR
+    out = np.empty(model.n_joints)
+    for j in model.joints:
+        a = np.asarray(j.axis, dtype=float)
+        m = -S @ a
+        if np.allclose(m, a, rtol=0.0, atol=1e-15):
+            out[j.number - 1] = 1.0
+        elif np.allclose(m, -a, rtol=0.0, atol=1e-15):
+            out[j.number - 1] = -1.0
+        else:
+            raise InputError(f"mirror_chain needs joint axes along local coordinate axes; joint {j.number} of "
+                             f"{model.name!r} turns about {a.round(6).tolist()}")
+    return out
+
+
+def reflect_chain(model: ChainModel) -> ChainModel:
+    """The reflection ``x -> -x`` of ``model``'s body frame (``S`` = :data:`MIRROR`) for any chain:
+    axes ``a' = -S a``, offsets ``S p0``, pre-rotations ``S R0 S``, hip, court position, palm and
+    thumb mirrored. With ``Q = -S`` (a proper rotation, ``Q^2 = I``), ``S Rot(a, t) S =
+    Q Rot(a, t) Q^T = Rot(Q a, t)``, so its forward kinematics at the SAME ``q`` is ``S`` times
+    ``model``'s, and (moments and axes both pseudovectors, ``-S``) its torques equal ``model``'s."""
+    S = MIRROR
+    joints = tuple(Joint(j.number, j.parent, _ro(S @ j.p0), _ro(S @ j.R0 @ S), _ro(-S @ j.axis), j.label)
+                   for j in model.joints)
+    return dataclasses.replace(model, joints=joints, r_hip_B=_ro(S @ model.r_hip_B),
+                               server_position_C=_ro(S @ model.server_position_C),
+                               palm=_ro(S @ model.palm), thumb=_ro(S @ model.thumb))
 
 
 def mirror_chain(model: ChainModel) -> ChainModel:
     """The mirror image ``S model S`` (``S`` = :data:`MIRROR`) with the right-hander's local joint
     axes: offsets ``S p0``, pre-rotations ``S R0 S``, hip and court position mirrored, palm and
-    thumb ``S palm``, ``S thumb``. Its forward kinematics at ``MIRROR_SIGNS * q`` is ``S`` times
-    ``model``'s at ``q``: for the joints whose local axis ``a`` is perpendicular to ``x``,
-    ``S Rot(a, t) S = Rot(a, -t)``; along ``x``, ``S Rot(a, t) S = Rot(a, t)``."""
+    thumb ``S palm``, ``S thumb``. Its forward kinematics at ``mirror_signs(model) * q``
+    (:data:`MIRROR_SIGNS` on paper12) is ``S`` times ``model``'s at ``q``: for the joints whose
+    local axis ``a`` is perpendicular to ``x``, ``S Rot(a, t) S = Rot(a, -t)``; along ``x``,
+    ``S Rot(a, t) S = Rot(a, t)`` (:func:`reflect_chain` with the axes ``-S a = s a`` turned back
+    to ``a``, the sign moved onto the angle)."""
     S = MIRROR
-    signs = {j.number: (1.0 if abs(abs(j.axis[0]) - 1.0) < 1e-15 else -1.0) for j in model.joints}
-    expected = {n: MIRROR_SIGNS[n - 1] for n in CHAIN_ORDER}
-    if signs != expected:
-        raise InputError("mirror_chain supports chains whose joint axes are local coordinate axes "
-                         "with the signs of MIRROR_SIGNS")
-    joints = tuple(Joint(j.number, j.parent, _ro(S @ j.p0), _ro(S @ j.R0 @ S), j.axis) for j in model.joints)
+    signs = mirror_signs(model)
+    if model.name == DEFAULT_CHAIN:
+        expected = {n: MIRROR_SIGNS[n - 1] for n in CHAIN_ORDER}
+        if {j.number: signs[j.number - 1] for j in model.joints} != expected:
+            raise InputError("mirror_chain supports chains whose joint axes are local coordinate axes "
+                             "with the signs of MIRROR_SIGNS")
+    joints = tuple(Joint(j.number, j.parent, _ro(S @ j.p0), _ro(S @ j.R0 @ S), j.axis, j.label)
+                   for j in model.joints)
     return dataclasses.replace(model, joints=joints, r_hip_B=_ro(S @ model.r_hip_B),
                                server_position_C=_ro(S @ model.server_position_C),
                                palm=_ro(S @ model.palm), thumb=_ro(S @ model.thumb))

@@ -101,7 +101,7 @@ def _serve_parser(sub) -> None:
     v.add_argument("--mass", type=float, help="player body mass (kg)")
     v.add_argument("--sex", help="male or female (de Leva 1996 table)")
     v.add_argument("--hand", help="right or left")
-    v.add_argument("--chain", help="chain model (paper12)")
+    v.add_argument("--chain", help="chain model of data/chains/ (paper12, arm14; default paper12)")
     v.add_argument("--law", help="trajectory law (paper)")
     v.add_argument("--T", dest="T", type=float, help="swing duration (s; default: the law's choice)")
     v.add_argument("--name", help="label of the design (file-name characters)")

@@ -22,7 +22,7 @@ import numpy as np
 
 from servelib import aero, dynamics, ik, laws, trajectory
 from servelib.errors import InputError, ServelibError
-from servelib.kinematics import N_JOINTS, ChainModel, ChainState, forward_kinematics, head_jacobian, to_court
+from servelib.kinematics import ChainModel, ChainState, forward_kinematics, head_jacobian, to_court
 from servelib.params import load
 
 SERVES = aero.SERVES
@@ -326,7 +326,7 @@ def serve_entry(r: ServeResult, launch_velocity: dict) -> dict:
                                "objective": _list(r.sweep.objective)},
         "solver_agreement": float(r.swing.agreement),
         "recipe_error": r.recipe_error,
-        "tau_peak": {f"theta{j + 1}": float(np.max(np.abs(r.torques.tau[:, j]))) for j in range(N_JOINTS)},
+        "tau_peak": {f"theta{j + 1}": float(np.max(np.abs(r.torques.tau[:, j]))) for j in range(r.torques.tau.shape[1])},
         "head_path": head_path_measures(r.chain, r.model),
         "t": _list(r.t), "q": _list(r.q), "tau": _list(r.torques.tau),
         "tau_in": _list(r.torques.tau_in), "tau_g": _list(r.torques.tau_g),

@@ -41,11 +41,11 @@ import numpy as np
 from servelib import aero, body, ik, impact, laws, pipeline, trajectory
 from servelib.court import CourtParams, describe_clearance, judge_serve
 from servelib.errors import InputError, ServelibError, SolverError, check_range
-from servelib.kinematics import to_body
+from servelib.kinematics import DEFAULT_CHAIN, chain_names, to_body
 from servelib.params import load, read_toml
 
-#: Chain models a request may name.
-CHAINS = ("paper12",)
+#: Chain models a request may name at import time (:func:`allowed_chains` reads ``data/chains/``).
+CHAINS = chain_names()
 #: Trajectory laws a request may name (:data:`servelib.laws.LAWS`: Sec. 4's cubic and the plausible swings).
 LAWS = tuple(laws.LAWS)
 #: Named targets (``data/paper.toml`` ``targets``: the paper's deuce-court points).
@@ -62,6 +62,11 @@ SCHEMA = {
     "model": ("chain", "law", "T"),
     "label": ("name", "kind"),
 }
+
+
+def allowed_chains() -> tuple:
+    """The chains a request may name (``model.chain``): the files of ``data/chains/``."""
+    return chain_names()
 
 
 def allowed_laws() -> tuple:
@@ -131,7 +136,7 @@ class ServeRequest:
     target: str = "point"
     contact: np.ndarray | None = None
     player: body.Player = field(default_factory=body.Player.subject)
-    chain: str = "paper12"
+    chain: str = DEFAULT_CHAIN
     law: str = "paper"
     T: float | None = None
     name: str = "serve"
@@ -153,8 +158,8 @@ class ServeRequest:
             object.__setattr__(self, "contact", _vector("contact point", self.contact, 3))
         if not isinstance(self.player, body.Player):
             raise InputError(f"player must be a servelib.body.Player, got {type(self.player).__name__}")
-        if self.chain not in CHAINS:
-            raise InputError(f"model chain must be one of {CHAINS}, got {self.chain!r}")
+        if not isinstance(self.chain, str) or self.chain not in allowed_chains():
+            raise InputError(f"model chain must be one of {allowed_chains()}, got {self.chain!r}")
         if self.law not in allowed_laws():
             raise InputError(f"model law must be one of {allowed_laws()}, got {self.law!r}")
         if self.T is not None:
@@ -203,7 +208,7 @@ class ServeRequest:
         player = body.Player(height=pl.get("height", subject.height), mass=pl.get("mass", subject.mass),
                              sex=pl.get("sex", "male"), hand=pl.get("hand", "right"))
         return cls(speed=_speed(ball["speed"]), spin=spin, aim=point, court=court, target=target,
-                   contact=con.get("point"), player=player, chain=mod.get("chain", "paper12"),
+                   contact=con.get("point"), player=player, chain=mod.get("chain", DEFAULT_CHAIN),
                    law=mod.get("law", "paper"), T=mod.get("T"), name=lab.get("name", "serve"),
                    kind=lab.get("kind", ""))
 
@@ -356,7 +361,7 @@ def describe(req: ServeRequest) -> str:
 def chain_for(req: ServeRequest):
     """The player's chain (paper frame) standing on the request's court, and its side there."""
     side = frame_side(req.court, req.player)
-    model = body.player_model(req.player)
+    model = body.player_model(req.player, chain=None if req.chain == DEFAULT_CHAIN else req.chain)
     sx = model.server_position_C[0]
     if (side == "deuce") != (sx > 0):  # the server stands on the other half
         model = dataclasses.replace(model, server_position_C=_ro(model.server_position_C * np.array([-1.0, 1, 1])))
@@ -529,8 +534,12 @@ def check_reach(req: ServeRequest, model, r_B, params: ik.IKParams) -> None:
         raise InputError(f"contact height {r_B[2]:.2f} m is below the lowest reach {lo:.2f} m; raise it")
 
 
-def ik_params_for(player: body.Player) -> ik.IKParams:
-    """``data/ik.toml`` with the hip-height bounds scaled by stature (they are the stated subject's)."""
+def ik_params_for(player: body.Player, model=None) -> ik.IKParams:
+    """``data/ik.toml`` with the hip-height bounds scaled by stature (they are the stated subject's).
+    For a ``model`` whose chain holds its own inputs: :meth:`servelib.ik.IKParams.for_model` (its hip
+    bounds are relative to the model's standing hip height, already the player's)."""
+    if model is not None and ik.chain_inputs(model) == "chain":
+        return ik.IKParams.for_model(model)
     p = ik.IKParams.from_data()
     k = body.length_factors(player)["hip_height"]
     if k == 1.0:
@@ -569,10 +578,10 @@ def solve(req: ServeRequest, *, progress=None) -> Design:
         launch = solve_ball(req, model, side)
     with pipeline._stage("impact model and IK (Sec. 2)", timings, progress):
         check_spin(req, launch)
-        P = solve_posture(req, model, launch, ik_params_for(req.player))
+        P = solve_posture(req, model, launch, ik_params_for(req.player, model))
     player_body = body.player_body(req.player, P.model)
     with pipeline._stage("trajectory (Sec. 4)", timings, progress):
-        swing = pipeline.plan_serve_swing(P, trajectory.TrajectoryParams.from_data(), req.T, law=req.law,
+        swing = pipeline.plan_serve_swing(P, trajectory.TrajectoryParams.for_model(P.model), req.T, law=req.law,
                                           body=player_body)
     with pipeline._stage("inverse dynamics (Sec. 5)", timings, progress):
         res = pipeline.serve_result(launch, P, *swing, player_body, cfg)
@@ -584,7 +593,7 @@ def swing_outside_rom(r: pipeline.ServeResult) -> dict:
     largest excess}`` for the joints that leave them. The IK keeps the impact posture inside and
     the preparation posture lies inside; the cubic law of Sec. 4 constrains only its ends, so the
     path between may leave them (reported, not refused)."""
-    p = ik.IKParams.from_data()
+    p = ik.IKParams.for_model(r.model)
     over = np.maximum(np.max(r.q - p.upper, axis=0), np.max(p.lower - r.q, axis=0))
     return {f"theta{j + 1}": float(np.rad2deg(over[j])) for j in np.flatnonzero(over > 0)}
 
@@ -597,7 +606,7 @@ def results(d: Design, provenance: dict | None = None) -> dict:
     r = d.result
     entry = pipeline.serve_entry(r, {"paper": None, "physics": None,
                                      "physics_mode": pipeline._list(r.launch.launch_velocity)})
-    out = {"mode": "design",
+    out = {"mode": "design", "chain": r.model.name,
            "frame": ("paper frame: x toward the server's dominant side, y toward the net, z up; the "
                      "request's court points are mirrored x -> -x for a left-hander"),
            "request": d.request.as_dict(), "player": {**d.request.player.as_dict(), "side_in_frame": d.side,
@@ -641,18 +650,39 @@ def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("pn
     return written
 
 
+#: Chains :mod:`servelib.figures` and :mod:`servelib.recording` draw (they are written for the
+#: paper's twelve joints and five bodies); a design on another chain writes ``results.json`` only
+#: and says so in it (``not_drawn``).
+DRAWN_CHAINS = (DEFAULT_CHAIN,)
+
+
+def not_drawn(d: Design, figures: bool, recording: bool) -> dict:
+    """``{"figures" | "recording": reason}`` for the artifacts asked for that the chain of ``d``
+    cannot have (:data:`DRAWN_CHAINS`)."""
+    name = d.result.model.name
+    if name in DRAWN_CHAINS:
+        return {}
+    why = (f"not drawn: the figures and the recording are written for the chains {DRAWN_CHAINS}, "
+           f"not {name!r} ({d.result.model.n_joints} joints)")
+    return {k: why for k, asked in (("figures", figures), ("recording", recording)) if asked}
+
+
 def write_design(d: Design, out, *, figures: bool = True, recording: bool = True, provenance: dict,
                  formats: tuple = ("png",)) -> list:
     """Write ``results.json``, the figures (``figures/``, in ``formats``) and ``serve.rrd`` of ``d``
-    into ``out``."""
+    into ``out`` (the figures and the recording only for :data:`DRAWN_CHAINS`; :func:`not_drawn`)."""
     import json
 
     from servelib.io import atomic_write_bytes, atomic_write_text
 
     out = Path(out)
     r, k = d.result, d.request.kind
-    written = [atomic_write_text(out / "results.json", json.dumps(results(d, provenance), indent=1,
-                                                                   allow_nan=False) + "\n")]
+    skipped = not_drawn(d, figures, recording)
+    figures, recording = figures and "figures" not in skipped, recording and "recording" not in skipped
+    res = results(d, provenance)
+    if skipped:
+        res["not_drawn"] = skipped
+    written = [atomic_write_text(out / "results.json", json.dumps(res, indent=1, allow_nan=False) + "\n")]
     if figures:
         written += write_figures(d, out / "figures", provenance=provenance, formats=formats)
     if recording:

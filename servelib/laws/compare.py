@@ -27,7 +27,8 @@ import numpy as np
 
 from servelib import anatomy, dynamics
 from servelib.errors import InputError
-from servelib.kinematics import ChainModel, ChainState, forward_kinematics, head_jacobian, rotational_jacobian
+from servelib.kinematics import (DEFAULT_CHAIN, ChainModel, ChainState, forward_kinematics, head_jacobian, load_chain,
+                                 rotational_jacobian)
 from servelib.laws.common import GROUPS, LawResult
 from servelib.params import load
 
@@ -90,6 +91,14 @@ class LawComparison:
     plausibility: Plausibility
     chain: ChainState | None = None
     v_head: np.ndarray | None = None
+    #: Segments of the kinematic sequence (:func:`sequence_of`) and joint groups (:func:`groups_of`).
+    sequence: tuple = SEQUENCE
+    groups: dict | None = None
+
+    @property
+    def trunk_joints(self) -> np.ndarray:
+        """Zero-based indices of the trunk joints."""
+        return np.array((self.groups or GROUPS)["trunk"]) - 1
 
     @property
     def T(self) -> float:
@@ -125,8 +134,8 @@ class LawComparison:
         """Each goal of [plausibility] -> bool (met)."""
         p, a = self.plausibility, self.anatomical_peaks()
         ir = a["shoulder_internal_rotation"] / p.ir_reference
-        trunk = float(self.peak_tau[np.array(GROUPS["trunk"]) - 1].max())
-        times = [self.sequence_time[b] for b in SEQUENCE]
+        trunk = float(self.peak_tau[self.trunk_joints].max())
+        times = [self.sequence_time[b] for b in self.sequence]
         return {"shoulder_ir_in_band": bool(p.ir_band[0] <= ir <= p.ir_band[1]),
                 "trunk_within_bound": bool(trunk <= p.trunk_max),
                 "speeds_within_band": bool(max(self.speed_ratios().values(), default=0.0) <= p.speed_factor),
@@ -146,27 +155,71 @@ class LawComparison:
             "T": self.T, "cost": float(r.cost), "cost_name": r.cost_name, "solver": r.solver, "status": r.status,
             "iterations": int(r.iterations),
             "tau_peak": {f"theta{j + 1}": float(v) for j, v in enumerate(self.peak_tau)},
-            "trunk_peak": float(self.peak_tau[np.array(GROUPS["trunk"]) - 1].max()),
+            "trunk_peak": float(self.peak_tau[self.trunk_joints].max()),
             "anatomical_peak": a,
             "shoulder_ir_ratio": a["shoulder_internal_rotation"] / p.ir_reference,
             "speed_peak": {f"theta{j + 1}": float(v) for j, v in enumerate(self.peak_speed)},
             "speed_ratio_fleisig": self.speed_ratios(),
-            "sequence_time": {b: float(self.sequence_time[b]) for b in SEQUENCE},
-            "sequence_peak_speed": {b: float(np.max(self.segment_speed[b])) for b in SEQUENCE},
+            "sequence_time": {b: float(self.sequence_time[b]) for b in self.sequence},
+            "sequence_peak_speed": {b: float(np.max(self.segment_speed[b])) for b in self.sequence},
             "goals": self.goals(),
         }
         if series:
             out.update(t=self.t.tolist(), q=self.q.tolist(), tau=self.torques.tau.tolist(),
                        tau_in=self.torques.tau_in.tolist(), tau_g=self.torques.tau_g.tolist(),
-                       segment_speed={b: self.segment_speed[b].tolist() for b in SEQUENCE})
+                       segment_speed={b: self.segment_speed[b].tolist() for b in self.sequence})
         return out
 
 
-def segment_speeds(model: ChainModel, q, qd, state: ChainState | None = None) -> dict:
-    """``{segment: |omega_b|}`` (N,) rad/s of :data:`SEQUENCE` (Eq. 12: ``omega = J_omega dq/dt``)."""
+def sequence_of(model: ChainModel) -> tuple:
+    """The kinematic-sequence segments of ``model``: :data:`SEQUENCE` on the paper's chain, the chain
+    file's ``sequence.bodies`` otherwise."""
+    if model.name == DEFAULT_CHAIN:
+        return SEQUENCE
+    spec = load_chain(model.name)
+    return tuple(spec.entries["sequence.bodies"].value) if "sequence.bodies" in spec else tuple(model.bodies)
+
+
+def groups_of(model: ChainModel) -> dict:
+    """Joint groups of ``model`` (:data:`servelib.laws.common.GROUPS` on the paper's chain, the chain
+    file's ``[torque.groups]`` otherwise)."""
+    if model.name == DEFAULT_CHAIN:
+        return dict(GROUPS)
+    spec = load_chain(model.name)
+    return {k.split(".", 2)[2]: tuple(int(j) for j in spec.entries[k].value) for k in spec.keys("torque.groups.")}
+
+
+def joint_anatomical_moments(model: ChainModel, state: ChainState, tau) -> anatomy.AnatomicalMoments:
+    """Anatomical moments of a chain whose joints are anatomical (``[anatomy]`` of its chain file).
+
+    The three shoulder joints share the glenohumeral centre, so ``tau_j = n_j . M`` (virtual power,
+    Eq. 29) for their world axes ``n_j`` fixes the shoulder moment ``M = N^-T tau`` (``N`` the 3x3
+    matrix of the axes; regular away from the hanging arm's gimbal lock); ``M`` resolved in the
+    torso's ISB thorax axes (X_t anterior = +y, Y_t superior = +z, Z_t right = +x) gives the
+    horizontal adduction (about Y_t). Internal rotation, wrist flexion and ulnar deviation are the
+    torques of their own joints (radial deviation = -ulnar); the wrist's axial moment is not a
+    joint torque of the chain (NaN)."""
+    spec = load_chain(model.name)
+    tau = np.atleast_2d(np.asarray(tau, dtype=float))
+    sh = np.array(spec.entries["anatomy.shoulder"].value, dtype=int) - 1
+    Nw = state.axis_W[:, sh]                                         # (N, 3 joints, 3)
+    M = np.linalg.solve(Nw, tau[:, sh][..., None])[..., 0]
+    Rt = state.R_body[:, model.bodies.index("torso")]
+    thorax = np.stack([np.einsum("ni,ni->n", Rt[:, :, k], M) for k in (1, 2, 0)], axis=-1)
+
+    def jt(key):
+        return tau[:, int(spec.entries[f"anatomy.{key}"].value) - 1]
+
+    return anatomy.AnatomicalMoments(jt("internal_rotation"), thorax[:, 1], thorax, jt("wrist_flexion"),
+                                     -jt("ulnar_deviation"), np.full(tau.shape[0], np.nan), jt("elbow"))
+
+
+def segment_speeds(model: ChainModel, q, qd, state: ChainState | None = None, sequence: tuple | None = None) -> dict:
+    """``{segment: |omega_b|}`` (N,) rad/s of the kinematic sequence (:func:`sequence_of`, default
+    :data:`SEQUENCE`) (Eq. 12: ``omega = J_omega dq/dt``)."""
     st = forward_kinematics(model, np.atleast_2d(q)) if state is None else state
     return {b: np.linalg.norm(np.einsum("nij,nj->ni", rotational_jacobian(model, st, b), np.atleast_2d(qd)), axis=-1)
-            for b in SEQUENCE}
+            for b in (SEQUENCE if sequence is None else sequence)}
 
 
 def peak_time(t, y) -> float:
@@ -192,10 +245,14 @@ def law_comparison(model: ChainModel, body: dynamics.BodyParams, result: LawResu
     t = np.linspace(0.0, result.T, int(samples))
     q, qd, qdd = result.evaluate(t)
     tau = dynamics.inverse_dynamics(model, body, q, qd, qdd)
-    mom = anatomy.anatomical_moments(model, body, q, qd, qdd)
     st = forward_kinematics(model, q)
-    w = segment_speeds(model, q, qd, st)
+    paper = model.name == DEFAULT_CHAIN
+    mom = (anatomy.anatomical_moments(model, body, q, qd, qdd) if paper
+           else joint_anatomical_moments(model, st, tau.tau))
+    seq = sequence_of(model)
+    w = segment_speeds(model, q, qd, st, seq)
     return LawComparison(law=result.law, t=t, q=q, qd=qd, qdd=qdd, torques=tau, moments=mom, segment_speed=w,
-                         sequence_time={b: peak_time(t, w[b]) for b in SEQUENCE}, result=result,
+                         sequence_time={b: peak_time(t, w[b]) for b in seq}, result=result,
                          plausibility=plausibility, chain=st,
-                         v_head=np.einsum("nij,nj->ni", head_jacobian(model, st), qd))
+                         v_head=np.einsum("nij,nj->ni", head_jacobian(model, st), qd),
+                         sequence=seq, groups=groups_of(model))
