@@ -106,7 +106,8 @@ class TrajectoryParams:
         object.__setattr__(self, "q_initial", q.copy())
         free = np.asarray(self.free, dtype=bool)
         if free.shape != (n,):
-            raise InputError(f"free must be a boolean mask of shape ({n},), got {free.shape}")
+            raise InputError(f"q_initial ({n} joints, rad) and the free mask ({free.shape}) must have one entry "
+                             "per joint of the chain")
         object.__setattr__(self, "free", free)
         check_range("T_min", self.T_min, 0.0, None, "s", lo_open=True)
         check_range("T_max", self.T_max, self.T_min, None, "s")

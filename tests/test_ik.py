@@ -476,7 +476,7 @@ def test_params_fixed_joints_and_hip_range(params):
     q12[11] = 0.5 * (params.lower[11] + params.upper[11])
     assert replace(params, q_ref=q12, fixed=(12,)).fixed == (12,)
     for bad in ((0,), (13,)):
-        with pytest.raises(InputError, match=r"fixed joints must be paper numbers in \[1, 12\]"):
+        with pytest.raises(InputError, match=r"fixed joints must be joint numbers in \[1, 12\]"):
             replace(params, fixed=bad)
     assert replace(params, hip_lower=0.0).hip_lower == 0.0
     with pytest.raises(InputError, match="hip_lower"):

@@ -253,7 +253,15 @@ BAD = {  # id: (request tables, substrings every message must contain)
     "unknown table": ({"ball": {"speed": 40}, "racket": {}}, ["unknown table [racket]"]),
     "missing speed": ({"aim": {"target": "T"}}, ["ball.speed is required"]),
     "unknown chain": ({"ball": {"speed": 40}, "model": {"chain": "anatomical"}},
-                      ["model chain must be one of ('paper12',)", "'anatomical'"]),
+                      ["model chain must be one of ('arm14', 'paper12')", "'anatomical'"]),
+    "chain as a number": ({"ball": {"speed": 40}, "model": {"chain": 14}},
+                          ["model chain must be one of ('arm14', 'paper12')", "got 14"]),
+    "chain of another case": ({"ball": {"speed": 40}, "model": {"chain": "ARM14"}},
+                              ["model chain must be one of ('arm14', 'paper12')", "'ARM14'"]),
+    "chain as a path": ({"ball": {"speed": 40}, "model": {"chain": "chains/arm14"}},
+                        ["model chain must be one of ('arm14', 'paper12')", "'chains/arm14'"]),
+    "empty chain": ({"ball": {"speed": 40}, "model": {"chain": ""}},
+                    ["model chain must be one of ('arm14', 'paper12')", "got ''"]),
     "unknown law": ({"ball": {"speed": 40}, "model": {"law": "fastest"}},
                     ["model law must be one of ('paper', 'min_jerk', 'effort', 'torque')", "'fastest'"]),
     "T too short": ({"ball": {"speed": 40}, "model": {"T": 0.05}},
@@ -327,6 +335,15 @@ def test_suggested_speeds_fix_the_request():
 
 def test_at_least_twenty_impossible_requests():
     assert len(BAD) >= 20
+
+
+def test_unknown_chain_flag_exits_2_naming_the_chains(tmp_path, capsys):
+    """``servelib serve --chain NAME`` with a chain not in data/chains/: exit 2, one line naming them."""
+    out = tmp_path / "o"
+    assert cli.main(["serve", "--speed", "40", "--chain", "arm15", "--out", str(out)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "model chain must be one of ('arm14', 'paper12')" in lines[0] and "'arm15'" in lines[0]
+    assert not out.exists()
 
 
 def test_flags_override_the_file_and_bad_file(tmp_path, capsys):
