@@ -17,7 +17,8 @@ subject to
   ``e_1, e_2`` orthogonal to ``n_target`` and ``n_rkt . n_target >= 0`` (a well-conditioned form of
   ``n_rkt = n_target``; reported as ``1 - dot <= tol_normal``);
 * joint limits ``lower <= q <= upper`` (ranges of motion, ``data/ik.toml``);
-* the grip angles theta_11, theta_12 fixed at their reference values (Sec. 4);
+* the grip angles theta_11, theta_12 fixed at their reference values (Sec. 4; another chain: its
+  file's ``ik.fixed``, :meth:`IKParams.for_model`);
 * hip height ``h`` (Sec. 2.1's external parameter ``r_hip``, vertical part only) free within
   ``[hip_lower, hip_upper]`` when ``hip_mode == "free"``, else fixed at the model's ``h_0``.
 
@@ -84,11 +85,11 @@ class IKParams:
     ----------
     convention : str
         Convention set of ``data/kinematics.toml`` the limits belong to (must equal the model's).
-    q_ref : ndarray (12,)
+    q_ref : ndarray (n_joints,)
         Reference posture, rad (default: the paper's Figure-1 angles).
-    weights : ndarray (12,)
+    weights : ndarray (n_joints,)
         Cost weights ``w_i`` (1, per rad^2).
-    lower, upper : ndarray (12,)
+    lower, upper : ndarray (n_joints,)
         Joint limits, rad.
     fixed : tuple of int
         Paper numbers of the joints held at ``q_ref`` (11, 12).
@@ -348,7 +349,7 @@ class IKResult:
 
     Attributes
     ----------
-    q : ndarray (12,)
+    q : ndarray (n_joints,)
         Joint angles, rad (theta_11, theta_12 at their fixed values).
     r_head_W : ndarray (3,)
         Racket-head centre at ``q`` with the solved hip height, m.
@@ -566,9 +567,9 @@ def solve_impact_posture(model: ChainModel, r_head_target_B, n_target_W, params:
     n_target_W : array_like (3,)
         Unit target face normal (from ``servelib.impact.racket_from_ball(...).n_face_W``).
     params : IKParams
-    q_ref : array_like (12,), optional
+    q_ref : array_like (n_joints,), optional
         Reference posture, rad; default ``params.q_ref``. The fixed joints keep these values.
-    q0 : array_like (12,), optional
+    q0 : array_like (n_joints,), optional
         First starting point, rad (default ``q_ref`` clipped into the bounds); further starts are
         random perturbations of ``q_ref``.
 

@@ -65,9 +65,9 @@ class TrajectoryParams:
 
     Attributes
     ----------
-    q_initial : ndarray (12,)
+    q_initial : ndarray (n_joints,)
         Preparation posture theta^I, rad (degrees in the data file).
-    free : ndarray (12,) of bool
+    free : ndarray (n_joints,) of bool
         Joints that take part in the optimisation (not frozen; Sec. 4 freezes theta11, theta12).
     T_min, T_max : float
         Interval for the swing duration, s (Sec. 4.3).
@@ -197,7 +197,7 @@ class KKTSolution:
 
     Attributes
     ----------
-    c1, c2, c3 : ndarray (12,)
+    c1, c2, c3 : ndarray (n_joints,)
         Cubic coefficients, rad (zero on frozen joints; ``c3 = Delta theta - c1 - c2``).
     multipliers : ndarray (3,)
         Lagrange multipliers ``lambda`` of ``A x = b`` with ``L = x.x + lambda.(A x - b)``,
@@ -306,13 +306,13 @@ def solve_kkt(J, delta_theta, v_target, T, free=None) -> KKTSolution:
     ----------
     J : array (3, 12)
         Racket-head translational Jacobian at ``q^F``, m/rad (Eq. vel_constraint_vec).
-    delta_theta : array (12,)
+    delta_theta : array (n_joints,)
         ``theta^F - theta^I``, rad (Eq. pos_constraint).
     v_target : array (3,)
         Racket-head velocity at impact, m/s (world frame).
     T : float
         Swing duration, s, ``> 0``.
-    free : bool array (12,), optional
+    free : bool array (n_joints,), optional
         Joints in the optimisation; default all but theta11, theta12 (Sec. 4).
 
     Returns
@@ -400,13 +400,13 @@ class Trajectory:
     ----------
     T : float
         Swing duration, s.
-    q_I, q_F : ndarray (12,)
+    q_I, q_F : ndarray (n_joints,)
         Initial and final postures, rad.
-    c1, c2, c3 : ndarray (12,)
+    c1, c2, c3 : ndarray (n_joints,)
         Coefficients, rad: properties, those of the closed-form solution ``kkt``.
     v_target : ndarray (3,)
         Prescribed racket-head velocity at impact, m/s.
-    free : ndarray (12,) bool
+    free : ndarray (n_joints,) bool
         Optimised joints.
     kkt : KKTSolution
         Closed-form solution (residual, multipliers, cond).
@@ -713,7 +713,7 @@ def impact_rates(J, v_target, free=None, metric=None) -> np.ndarray:
         Racket-head Jacobian at the impact posture, m/rad (Eq. 11).
     v_target : array_like (3,)
         Racket-head velocity at impact, m/s (Eq. 25).
-    free : array_like (12,) of bool, optional
+    free : array_like (n_joints,) of bool, optional
         Optimised joints (default: all but theta11, theta12).
     metric : array_like (12, 12), optional
         Symmetric positive-definite weight ``W`` on the joint rates; its free-joint block is used.
@@ -760,13 +760,13 @@ def alternative_cubics(J, delta_theta, v_target, T, free=None, rate_metric=None)
     ----------
     J : array_like (3, 12)
         Racket-head Jacobian at ``theta^F``, m/rad.
-    delta_theta : array_like (12,)
+    delta_theta : array_like (n_joints,)
         ``theta^F - theta^I``, rad (zero on frozen joints).
     v_target : array_like (3,)
         Racket-head velocity at impact, m/s.
     T : float
         Swing duration, s.
-    free : array_like (12,) of bool, optional
+    free : array_like (n_joints,) of bool, optional
         Optimised joints (default: all but theta11, theta12).
     rate_metric : array_like (12, 12), optional
         Weight of :func:`impact_rates` for the first two cubics (default identity).

@@ -52,10 +52,10 @@ class LawSettings:
     T_min, T_max, n_T : the window and grid of durations a law may choose ``T`` from, s.
     degree, effort_segments, torque_segments, gauss_points : spline and quadrature settings.
     extrapolation : how far beyond ``[0, T]`` a law may be evaluated, s.
-    lower, upper : ndarray (12,) joint ranges, rad (``data/ik.toml`` of the model's convention).
-    speed_cap : ndarray (12,) joint-speed caps, rad/s (``inf`` where none).
+    lower, upper : ndarray (n_joints,) joint ranges, rad (``data/ik.toml`` of the model's convention).
+    speed_cap : ndarray (n_joints,) joint-speed caps, rad/s (``inf`` where none).
     cap_source : tuple of str, per joint, where its cap comes from.
-    torque_scale : ndarray (12,) the torque law's scales, N m (``W = diag(1/scale^2)``).
+    torque_scale : ndarray (n_joints,) the torque law's scales, N m (``W = diag(1/scale^2)``).
     fd_step_q, fd_step_qd : finite-difference steps of the linearisation, rad, rad/s.
     trust_radius, trust_min, cost_rtol, step_tol, max_iter : the Gauss-Newton iteration.
     osqp_eps_abs, osqp_eps_rel, osqp_max_iter : OSQP settings (polishing on).
@@ -232,11 +232,11 @@ class LawResult:
         Registry name.
     T : float
         Duration from theta^I to impact, s.
-    q_initial, q_final : ndarray (12,)
+    q_initial, q_final : ndarray (n_joints,)
         theta^I, theta^f, rad.
     v_target : ndarray (3,)
         Prescribed racket-head velocity at impact, m/s (world frame).
-    residual_q0, residual_qT : ndarray (12,)
+    residual_q0, residual_qT : ndarray (n_joints,)
         ``q(0) - theta^I``, ``q(T) - theta^f``, rad (evaluated from the law).
     residual_v : ndarray (3,)
         ``J(theta^f) dq/dt(T) - v_target``, m/s (analytic Jacobian, evaluated from the law).
