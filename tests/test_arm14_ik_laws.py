@@ -321,3 +321,41 @@ def test_design_on_arm14_writes_fourteen_joints(tmp_path):
     assert all(v <= np.rad2deg(LIMIT_ATOL) for v in res["swing_outside_rom_deg"].values())
     v = np.einsum("ij,j->i", _fd_head_jacobian(r.model, r.q[-1]), r.qd[-1])
     np.testing.assert_allclose(v, r.posture.racket.v_racket_W, rtol=1e-6)
+
+
+# -- the law comparison -------------------------------------------------------------------------------
+def test_shoulder_moment_of_a_static_posture():
+    """At rest the shoulder joints hold the distal bodies against gravity: the moment the girdle
+    exerts on them about the glenohumeral centre is M = -sum_k (G_k - o) x m_k g (statics, bodies
+    upper arm to racket); joint_anatomical_moments rebuilds M from tau_6, tau_7, tau_8 alone."""
+    from servelib.laws import compare
+
+    b = dynamics.BodyParams.from_data(ARM14)
+    q = np.deg2rad([10.0, -5.0, 8.0, 5.0, 10.0, 20.0, 100.0, -60.0, 30.0, 20.0, 10.0, 5.0, 50.0, 30.0])
+    z = np.zeros((1, 14))
+    tau = dynamics.inverse_dynamics(ARM14, b, q[None], z, z).tau
+    s = forward_kinematics(ARM14, q[None])
+    mom = compare.joint_anatomical_moments(ARM14, s, tau)
+    o = s.points()["shoulder"][0]
+    M = np.zeros(3)
+    for k in range(ARM14.bodies.index("upper_arm"), len(ARM14.bodies)):
+        G = s.o_body[0, k] + s.R_body[0, k] @ b.com_local[k]
+        M -= np.cross(G - o, b.masses[k] * b.g)
+    Rt = s.R_body[0, ARM14.bodies.index("torso")]
+    np.testing.assert_allclose(mom.shoulder_thorax[0], [Rt[:, 1] @ M, Rt[:, 2] @ M, Rt[:, 0] @ M],
+                               atol=1e-12 * np.linalg.norm(M))
+    assert mom.shoulder_internal_rotation[0] == tau[0, 7] and mom.wrist_radial_deviation[0] == -tau[0, 11]
+
+
+def test_law_comparison_on_arm14(postures, tp, swings):
+    from servelib.laws import compare
+
+    P = postures["flat"]
+    b = dynamics.BodyParams.from_data(P.model)
+    c = compare.law_comparison(P.model, b, swings["flat", "torque"], 201, compare.Plausibility.from_data(tp))
+    d = c.as_dict(series=False)
+    assert len(d["tau_peak"]) == 14 and set(d["sequence_time"]) == {"torso", "upper_arm", "forearm", "hand", "racket"}
+    assert d["anatomical_peak"]["shoulder_internal_rotation"] == pytest.approx(float(np.max(c.torques.tau[:, 7])))
+    assert d["trunk_peak"] == pytest.approx(float(np.max(np.abs(c.torques.tau[:, :3]))))
+    assert d["speed_ratio_fleisig"]["elbow_extension"] == pytest.approx(
+        float(np.max(np.abs(c.qd[:, 8]))) / np.deg2rad(1510.0), rel=1e-12)
