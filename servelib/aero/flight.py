@@ -50,7 +50,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from servelib.aero.coefficients import (METHODS, AeroParams, BallParams, check_spin, check_velocity,
                                         coefficient_law, model_name)
@@ -226,6 +225,8 @@ def _fly_reference(r0, v0, w0, model, ball, court, aero, n_samples) -> Flight:
     net.direction = 1.0
 
     try:
+        from scipy.integrate import solve_ivp  # imported here: scipy.integrate costs ~0.3 s at start-up
+
         sol = solve_ivp(rhs, (0.0, aero.t_max), np.concatenate([r0, v0, w0]), method="DOP853",
                         rtol=aero.rtol, atol=aero.atol, events=(land, touch, net), dense_output=True)
     except _TooManyEvaluations:
