@@ -148,3 +148,223 @@ def test_root_acceleration_shape_is_checked():
         dynamics.inverse_dynamics(ARM14, b, q, qd, qdd, a_root=np.zeros((3, 3)))
     with pytest.raises(InputError, match="a_root"):
         dynamics.inverse_dynamics(ARM14, b, q, qd, qdd, a_root=[0.0, np.nan, 1.0])
+
+
+# --------------------------------------------------------------------------------------------------
+# Forward kinematics against rotation products written out here
+# --------------------------------------------------------------------------------------------------
+def _chain_toml():
+    with open(data_dir() / "chains" / "arm14.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+def _rx(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _ry(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def _rz(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def _arm14_by_hand(q):
+    """The chain file's header, written out: trunk Rz Rx Ry at the hip; girdle Rz Ry(-) at the
+    sternal notch (L_torso up); ISB shoulder Rz Ry(-) Rz at the glenohumeral centre (L_clav along
+    the clavicle); elbow flexion Rx then pronation Rz at L_upper_arm down the humerus; wrist Rx Ry
+    at L_forearm down; grip Rot(palm = +y) Rot(thumb = +x) at L_hand down; head L_rkt on the
+    heading (thumb = +x)."""
+    L = {k: v["value"] for k, v in _chain_toml()["lengths"].items()}
+    hip = np.array([0.0, 0.0, L["hip_height"]])
+    R_t = _rz(q[0]) @ _rx(q[1]) @ _ry(q[2])
+    sternum = hip + R_t @ [0, 0, L["torso"]]
+    R_c = R_t @ _rz(q[3]) @ _ry(-q[4])
+    shoulder = sternum + R_c @ [L["clavicle"], 0, 0]
+    R_u = R_c @ _rz(q[5]) @ _ry(-q[6]) @ _rz(q[7])
+    elbow = shoulder + R_u @ [0, 0, -L["upper_arm"]]
+    R_f = R_u @ _rx(q[8]) @ _rz(q[9])
+    wrist = elbow + R_f @ [0, 0, -L["forearm"]]
+    R_h = R_f @ _rx(q[10]) @ _ry(q[11])
+    grip = wrist + R_h @ [0, 0, -L["hand"]]
+    R_r = R_h @ _ry(q[12]) @ _rx(q[13])
+    head = grip + R_r @ [L["racket"], 0, 0]
+    return [R_t, R_c, R_u, R_f, R_h, R_r], [hip, sternum, shoulder, elbow, wrist, grip], head
+
+
+def test_forward_kinematics_equals_the_hand_built_chain():
+    from servelib.kinematics import forward_kinematics
+
+    q = np.random.default_rng(5).uniform(-np.pi, np.pi, (300, 14))  # > SMALL_N: both FK variants
+    for Q in (q[:7], q):
+        st = forward_kinematics(ARM14, Q)
+        for i in range(0, len(Q), 37):
+            R, o, head = _arm14_by_hand(Q[i])
+            np.testing.assert_allclose(st.R_body[i], np.array(R), rtol=0, atol=1e-14)
+            np.testing.assert_allclose(st.o_body[i], np.array(o), rtol=0, atol=1e-14)
+            np.testing.assert_allclose(st.r_head_W[i], head, rtol=0, atol=1e-14)
+            np.testing.assert_allclose(st.v_rkt_W[i], R[-1][:, 0], rtol=0, atol=1e-14)
+            np.testing.assert_allclose(st.n_rkt_W[i], R[-1][:, 1], rtol=0, atol=1e-14)
+    assert ARM14.bodies == ("torso", "clavicle", "upper_arm", "forearm", "hand", "racket")
+    # zero posture: the anatomical position, arm hanging below the shoulder
+    st = forward_kinematics(ARM14, np.zeros(14))
+    L = {k: v["value"] for k, v in _chain_toml()["lengths"].items()}
+    np.testing.assert_allclose(st.o_body[4] - st.o_body[2], [0, 0, -L["upper_arm"] - L["forearm"]], atol=1e-15)
+
+
+def test_analytic_jacobians_equal_central_differences(body14):
+    from servelib.kinematics import body_point_W, forward_kinematics, point_jacobian, rotational_jacobian, vee
+
+    rng = np.random.default_rng(6)
+    eps = 1e-6
+    for q in rng.uniform(-np.pi, np.pi, (4, 14)):
+        st = forward_kinematics(ARM14, q)
+        for k, name in enumerate(ARM14.bodies):
+            G = body_point_W(st, name, body14.com_local[k], ARM14.bodies)
+            Jv = point_jacobian(ARM14, st, name, G)
+            Jw = rotational_jacobian(ARM14, st, name)
+            E = np.eye(14) * eps
+            sp, sm = forward_kinematics(ARM14, q + E), forward_kinematics(ARM14, q - E)
+            Gp = np.array([body_point_W(sp, name, body14.com_local[k], ARM14.bodies)[i] for i in range(14)])
+            Gm = np.array([body_point_W(sm, name, body14.com_local[k], ARM14.bodies)[i] for i in range(14)])
+            Jv_fd = ((Gp - Gm) / (2 * eps)).T
+            Jw_fd = vee((sp.R_body[:, k] - sm.R_body[:, k]) @ st.R_body[k].T / (2 * eps)).T
+            # truncation ~eps^2 |d3G|, round-off ~1e-16/eps: both below 1e-8 m/rad
+            np.testing.assert_allclose(Jv, Jv_fd, rtol=0, atol=1e-8)
+            np.testing.assert_allclose(Jw, Jw_fd, rtol=0, atol=1e-8)
+        Jh = point_jacobian(ARM14, st, "racket", st.r_head_W)
+        hp = np.array([forward_kinematics(ARM14, q + e).r_head_W for e in np.eye(14) * eps])
+        hm = np.array([forward_kinematics(ARM14, q - e).r_head_W for e in np.eye(14) * eps])
+        np.testing.assert_allclose(Jh, ((hp - hm) / (2 * eps)).T, rtol=0, atol=1e-8)
+
+
+# --------------------------------------------------------------------------------------------------
+# Pinocchio and MuJoCo on the exported files
+# --------------------------------------------------------------------------------------------------
+pin = pytest.importorskip("pinocchio")
+
+
+def _pin_from_urdf(text, gravity):
+    pm = pin.buildModelFromXML(text)
+    pm.gravity.linear = np.asarray(gravity, float)
+    return pm, pm.createData()
+
+
+@pytest.fixture(scope="module")
+def pin14(body14, tmp_path_factory):
+    """Pinocchio's model of the URDF that ``servelib model --urdf FILE --chain arm14`` writes."""
+    import json
+    import subprocess
+    import sys
+
+    from servelib import urdf
+
+    out = tmp_path_factory.mktemp("arm14") / "arm14.urdf"
+    r = subprocess.run([sys.executable, "-m", "servelib.cli", "model", "--urdf", str(out), "--chain", "arm14"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    mapping = json.loads(urdf.mapping_path(out).read_text())
+    assert mapping["chain"] == "arm14"
+    assert [j["joint"] for j in mapping["joints"]] == list(range(1, 15))
+    assert [j["label"] for j in mapping["joints"]] == list(ARM14.labels)
+    pm, pd = _pin_from_urdf(out.read_text(), mapping["gravity"])
+    idx = np.array([pm.idx_qs[pm.getJointId(j["urdf_joint"])] for j in mapping["joints"]])
+    return pm, pd, idx, out
+
+
+def test_inverse_dynamics_equals_pinocchio_rnea(body14, pin14):
+    pm, pd, idx, _ = pin14
+    q, qd, qdd = _states(14, 40, 7)
+    T = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd)
+    zero = np.zeros(14)
+    for i in range(len(q)):
+        x = np.empty((3, pm.nq))
+        x[:, idx] = q[i], qd[i], qdd[i]
+        tau = pin.rnea(pm, pd, x[0], x[1], x[2])[idx]
+        tau_g = pin.rnea(pm, pd, x[0], zero, zero)[idx]
+        # measured ~6e-16 of the peak; 1e-9 catches any wrong mass, offset or axis
+        assert np.abs(T.tau[i] - tau).max() <= 1e-9 * np.abs(tau).max()
+        assert np.abs(T.tau_g[i] - tau_g).max() <= 1e-9 * np.abs(tau_g).max()
+
+
+def test_mass_matrix_equals_pinocchio_crba(body14, pin14):
+    pm, pd, idx, _ = pin14
+    q = np.random.default_rng(8).uniform(-np.pi, np.pi, (10, 14))
+    M = dynamics.mass_matrix(ARM14, body14, q)
+    for i in range(len(q)):
+        x = np.empty(pm.nq)
+        x[idx] = q[i]
+        Mp = pin.crba(pm, pd, x)
+        Mp = np.triu(Mp) + np.triu(Mp, 1).T
+        Mp = Mp[np.ix_(idx, idx)]
+        assert np.abs(M[i] - Mp).max() <= 1e-12 * np.abs(Mp).max()
+
+
+def _with_root_slider(text):
+    """The URDF with three prismatic joints (x, y, z) between the ground and the chain's root."""
+    slides = []
+    parent = "ground"
+    for k, ax in enumerate(("1 0 0", "0 1 0", "0 0 1")):
+        slides += [f'  <link name="slide_{k}"/>', f'  <joint name="hip_slide_{k}" type="prismatic">',
+                   f'    <parent link="{parent}"/>', f'    <child link="slide_{k}"/>',
+                   '    <origin xyz="0 0 0" rpy="0 0 0"/>', f'    <axis xyz="{ax}"/>',
+                   '    <limit lower="-10" upper="10" effort="1e6" velocity="1e6"/>', '  </joint>']
+        parent = f"slide_{k}"
+    head, tail = text.split('  <link name="ground"/>\n', 1)
+    tail = tail.replace('<parent link="ground"/>', f'<parent link="{parent}"/>', 1)
+    return head + '  <link name="ground"/>\n' + "\n".join(slides) + "\n" + tail
+
+
+@pytest.mark.parametrize("chain", [PAPER12, ARM14], ids=["paper12", "arm14"])
+def test_root_acceleration_equals_pinocchio_with_a_sliding_hip(chain):
+    """A hip driven by prescribed prismatic joints (position, velocity and acceleration set in
+    Pinocchio): the revolute joints' torques equal inverse_dynamics with a_root = the slides'
+    acceleration (the hip's position and velocity do not enter)."""
+    from servelib.urdf import chain_to_urdf, joint_name
+
+    b = BodyParams.from_data(chain)
+    pm, pd = _pin_from_urdf(_with_root_slider(chain_to_urdf(chain, b)), b.g)
+    nj = chain.n_joints
+    idx = np.array([pm.idx_qs[pm.getJointId(joint_name(n, chain))] for n in range(1, nj + 1)])
+    sl = np.array([pm.idx_qs[pm.getJointId(f"hip_slide_{k}")] for k in range(3)])
+    rng = np.random.default_rng(9)
+    q, qd, qdd = _states(nj, 12, 10)
+    a_root = rng.normal(0.0, 8.0, (12, 3))
+    a_root[:, 2] += 12.0  # a vertical hip drive on top
+    T = dynamics.inverse_dynamics(chain, b, q, qd, qdd, a_root=a_root)
+    T_vert = dynamics.inverse_dynamics(chain, b, q, qd, qdd, a_root=a_root[0] * [0, 0, 1])
+    for i in range(len(q)):
+        x = np.zeros((3, pm.nq))
+        x[:, idx] = q[i], qd[i], qdd[i]
+        x[:, sl] = rng.normal(size=3), rng.normal(size=3), a_root[i]
+        tau = pin.rnea(pm, pd, x[0], x[1], x[2])[idx]
+        assert np.abs(T.tau[i] - tau).max() <= 1e-9 * np.abs(tau).max()
+        if i == 0:
+            x[:, sl] = 0.0
+            x[2, sl[2]] = a_root[0, 2]
+            tau = pin.rnea(pm, pd, x[0], x[1], x[2])[idx]
+            assert np.abs(T_vert.tau[0] - tau).max() <= 1e-9 * np.abs(tau).max()
+
+
+def test_mujoco_inverse_and_gravity_equal_servelib(body14):
+    mujoco = pytest.importorskip("mujoco")  # noqa: F841
+    from servelib import engines
+
+    ch = engines.mujoco_chain(ARM14, body14)
+    q, qd, qdd = _states(14, 20, 11)
+    q[:, 6] = np.clip(q[:, 6], 0.3, 2.8)  # away from the straight-down arm (joints 6 and 8 collinear)
+    T = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd)
+    tau = engines.mujoco_inverse(ch, q, qd, qdd)
+    tau_g = engines.mujoco_gravity(ch, q)
+    assert np.abs(T.tau - tau).max() <= 1e-9 * np.abs(tau).max()
+    assert np.abs(T.tau_g - tau_g).max() <= 1e-9 * np.abs(tau_g).max()
+    # the body masses MuJoCo holds are servelib's
+    m = ch[0]
+    import mujoco as mj
+
+    got = [m.body_mass[mj.mj_name2id(m, mj.mjtObj.mjOBJ_BODY, b)] for b in ARM14.bodies]
+    np.testing.assert_array_equal(got, body14.masses)
