@@ -368,3 +368,110 @@ def test_mujoco_inverse_and_gravity_equal_servelib(body14):
 
     got = [m.body_mass[mj.mj_name2id(m, mj.mjtObj.mjOBJ_BODY, b)] for b in ARM14.bodies]
     np.testing.assert_array_equal(got, body14.masses)
+
+
+# --------------------------------------------------------------------------------------------------
+# Interface wrenches and anatomical moments
+# --------------------------------------------------------------------------------------------------
+def test_interfaces_follow_the_chain_files():
+    from servelib import anatomy
+
+    assert anatomy.interfaces(PAPER12) == anatomy.INTERFACES
+    assert anatomy.interfaces(ARM14) == {
+        "hip": (None, "torso", (1, 2, 3)), "sternum": ("torso", "clavicle", (4, 5)),
+        "shoulder": ("clavicle", "upper_arm", (6, 7, 8)), "elbow": ("upper_arm", "forearm", (9, 10)),
+        "wrist": ("forearm", "hand", (11, 12)), "grip": ("hand", "racket", (13, 14))}
+
+
+def test_elbow_wrench_equals_pinocchios_joint_force(body14, pin14):
+    """Pinocchio's ``data.f[i]`` after ``rnea`` is the spatial force transmitted through joint ``i``
+    to its subtree, in the joint's local frame (origin at the joint): at the elbow flexion joint 9,
+    the frame after flexion with its origin at the elbow centre."""
+    from servelib import anatomy
+
+    pm, pd, idx, _ = pin14
+    q, qd, qdd = _states(14, 15, 12)
+    W = anatomy.interface_wrenches(ARM14, body14, q, qd, qdd)
+    A = anatomy.anatomical_moments(ARM14, body14, q, qd, qdd)
+    jid = pm.getJointId("joint_9")
+    for i in range(len(q)):
+        x = np.empty((3, pm.nq))
+        x[:, idx] = q[i], qd[i], qdd[i]
+        pin.rnea(pm, pd, x[0], x[1], x[2])
+        f = pd.f[jid]
+        R9 = W.R_joint[i, 8]
+        M_loc, F_loc = R9.T @ W.moment["elbow"][i], R9.T @ W.force["elbow"][i]
+        scale = np.abs(f.angular).max()
+        assert np.abs(M_loc - f.angular).max() <= 1e-9 * scale
+        assert np.abs(F_loc - f.linear).max() <= 1e-9 * np.abs(f.linear).max()
+        # varus = the +y component in the frame after flexion, flexion the +x component
+        assert abs(A.elbow_varus[i] - f.angular[1]) <= 1e-9 * scale
+        assert abs(A.elbow_flexion[i] - f.angular[0]) <= 1e-9 * scale
+    # the moments on joint axes are the joint torques (virtual power, Eq. 29)
+    T = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd)
+    pk = np.abs(T.tau).max()
+    for got, want in ((A.shoulder_internal_rotation, T.tau[:, 7]), (A.elbow_flexion, T.tau[:, 8]),
+                      (A.forearm_pronation, T.tau[:, 9]), (A.wrist_flexion, T.tau[:, 10]),
+                      (A.wrist_radial_deviation, -T.tau[:, 11])):
+        assert np.abs(got - want).max() <= 1e-12 * pk
+    for name, (_, _, joints) in anatomy.interfaces(ARM14).items():
+        for n in joints:
+            proj = np.einsum("ni,ni->n", W.R_joint[:, n - 1] @ ARM14.joints[n - 1].axis, W.moment[name])
+            assert np.abs(proj - T.tau[:, n - 1]).max() <= 1e-12 * pk
+
+
+def test_static_elbow_varus_by_hand(body14):
+    """Arm abducted to the horizontal (joint 7 = 90 deg, humerus along +x), elbow flexed 90 deg
+    (forearm forward, +y, flexion axis vertical), wrist and grip at zero: the hand continues the
+    forearm and the racket points up (its heading is the thumb = the flexion axis). Holding the
+    weight of forearm, hand and racket, the upper arm must push the forearm up, i.e. toward its
+    lateral side: a valgus moment, varus = -g sum_k m_k d_k with d_k the forward distance of each
+    centre of mass from the elbow (the racket's lies above the grip). Flexion and pronation
+    moments vanish (the weight's line meets the vertical flexion axis and the forearm's axis)."""
+    from servelib import anatomy
+
+    t = _body_toml()
+    q = np.zeros(14)
+    q[6], q[8] = np.pi / 2, np.pi / 2
+    A = anatomy.anatomical_moments(ARM14, body14, q, np.zeros(14), np.zeros(14))
+    Lf, Lh = ARM14.lengths["forearm"], ARM14.lengths["hand"]
+    M = _v(t["subject"]["mass"])
+    f_fa, f_hd = _v(t["de_leva"]["forearm"]["com_fraction"]), _v(t["de_leva"]["hand"]["com_fraction"])
+    l_hd = _v(t["de_leva"]["hand"]["length"]) * _v(t["subject"]["stature"]) / _v(t["de_leva"]["reference_stature"])
+    m_fa, m_hd = (_v(t["de_leva"][s]["mass_fraction"]) * M for s in ("forearm", "hand"))
+    m_r = _v(t["racket"]["mass"])
+    g = -_v(t["gravity"]["g"])[2]
+    varus = -g * (m_fa * f_fa * Lf + m_hd * (Lf + f_hd * l_hd) + m_r * (Lf + Lh))
+    assert A.elbow_varus[0] == pytest.approx(varus, rel=1e-12)
+    assert varus < 0.0  # a valgus moment: the weight pulls the forearm medially (down here)
+    assert abs(A.elbow_flexion[0]) <= 1e-12 and abs(A.forearm_pronation[0]) <= 1e-12
+
+
+def test_static_shoulder_moments_by_hand(body14):
+    """The arm held horizontal, abducted (elevation 90 deg in the frontal plane) and forward-flexed
+    (plane of elevation 90 deg): the weight of arm and racket (the racket points up, along the
+    thumb) acts about the thorax's anterior axis X_t (abducted) or its lateral axis Z_t (forward)
+    with the moment sum_k m_k g d_k, d_k the horizontal distance of each centre of mass from the
+    shoulder; horizontal adduction and internal rotation moments vanish."""
+    from servelib import anatomy
+
+    t = _body_toml()
+    q = np.zeros((2, 14))
+    q[0, 6] = np.pi / 2
+    q[1, 5], q[1, 6] = np.pi / 2, np.pi / 2
+    A = anatomy.anatomical_moments(ARM14, body14, q, np.zeros_like(q), np.zeros_like(q))
+    L = ARM14.lengths
+    Lu, Lf = L["upper_arm"], L["forearm"]
+    M = _v(t["subject"]["mass"])
+    dl = t["de_leva"]
+    f = {s: _v(dl[s]["com_fraction"]) for s in ("upper_arm", "forearm", "hand")}
+    m = {s: _v(dl[s]["mass_fraction"]) * M for s in ("upper_arm", "forearm", "hand")}
+    l_hd = _v(dl["hand"]["length"]) * _v(t["subject"]["stature"]) / _v(dl["reference_stature"])
+    g = -_v(t["gravity"]["g"])[2]
+    moment = g * (m["upper_arm"] * f["upper_arm"] * Lu + m["forearm"] * (Lu + f["forearm"] * Lf)
+                  + m["hand"] * (Lu + Lf + f["hand"] * l_hd) + _v(t["racket"]["mass"]) * (Lu + Lf + L["hand"]))
+    assert np.abs(A.shoulder_horizontal_adduction).max() <= 1e-12
+    assert np.abs(A.shoulder_internal_rotation).max() <= 1e-12
+    # abducted: the clavicle holds the arm up by a moment about -X_t (posterior); forward: about +Z_t
+    np.testing.assert_allclose(A.shoulder_thorax[0], [-moment, 0.0, 0.0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(A.shoulder_thorax[1], [0.0, 0.0, moment], rtol=1e-12, atol=1e-12)
