@@ -795,8 +795,8 @@ def kinetic_energy(model: ChainModel, body: BodyParams, q, qd) -> np.ndarray:
         :mod:`servelib.kinematics` (Eqs. 11, 12); ``I_k = R_k I_k^body R_k^T`` in the world frame
         (Eq. 28, Sec. 5.1). Equals ``qd . M(q) qd / 2`` (:func:`mass_matrix`).
     """
-    _check_body(body)
-    q, qd = (_check_joint_array(nm, x) for nm, x in (("q", q), ("qd", qd)))
+    _check_body(body, model)
+    q, qd = (_check_joint_array(nm, x, model.n_joints) for nm, x in (("q", q), ("qd", qd)))
     if q.shape != qd.shape:
         raise InputError(f"q and qd must have the same shape, got {q.shape}, {qd.shape}")
     st, _, v, w = _energy_terms(model, body, q, qd)
@@ -811,8 +811,8 @@ def potential_energy(model: ChainModel, body: BodyParams, q) -> np.ndarray:
     ``G_k`` is the centre of mass of body ``k`` in the body (world) frame (m) and ``g`` is
     ``body.g`` (m/s^2, z up), so ``V = sum_k m_k |g| z_k`` for ``g = (0, 0, -|g|)``. Returns ``(N,)``.
     """
-    _check_body(body)
-    q = _check_joint_array("q", q)
+    _check_body(body, model)
+    q = _check_joint_array("q", q, model.n_joints)
     _, G, _, _ = _energy_terms(model, body, q)
     return -np.einsum("k,nki,i->n", body.masses, G, body.g)
 
@@ -940,7 +940,7 @@ def mass_matrix(model: ChainModel, body: BodyParams, q) -> np.ndarray:
     return Mc[:, P[:, None], P[None, :]].reshape(batch + (NJ, NJ))
 
 
-def body_torque_split(model: ChainModel, body: BodyParams, q, qd, qdd) -> dict:
+def body_torque_split(model: ChainModel, body: BodyParams, q, qd, qdd, a_root=None) -> dict:
     """The joint torques split by the body whose motion and weight they carry (Eq. 29's sum over k).
 
     The projection ``tau = sum_k [J_v,k^T F_k + J_w,k^T N_k]`` (Eq. 29) is a sum of one term per
@@ -952,25 +952,27 @@ def body_torque_split(model: ChainModel, body: BodyParams, q, qd, qdd) -> dict:
     Parameters
     ----------
     model, body : ChainModel, BodyParams
-    q, qd, qdd : array_like (N, 12) or (12,)
-        Joint angles (rad), rates (rad/s) and accelerations (rad/s^2), paper order.
+    q, qd, qdd : array_like (N, n_joints) or (n_joints,)
+        Joint angles (rad), rates (rad/s) and accelerations (rad/s^2), joint-number order.
+    a_root : array_like (N, 3) or (3,), optional
+        The hip's prescribed world acceleration, m/s^2 (:func:`inverse_dynamics`).
 
     Returns
     -------
     dict
-        ``body name -> Torques`` (N m, (N, 12)), in :data:`~servelib.kinematics.BODIES` order; the
-        five ``tau`` (and ``tau_in``, ``tau_g``) sum to :func:`inverse_dynamics`' to rounding. Body
+        ``body name -> Torques`` (N m, (N, n_joints)), in ``model.bodies`` order; the
+        ``tau`` (and ``tau_in``, ``tau_g``) sum to :func:`inverse_dynamics`' to rounding. Body
         ``k`` contributes only to the joints that move it (zero on the joints distal to it).
     """
     _check_body(body, model)
     eps = 1e-3
-    total = inverse_dynamics(model, body, q, qd, qdd)
+    total = inverse_dynamics(model, body, q, qd, qdd, a_root)
     out = {}
     for k, name in enumerate(model.bodies):
         sc = np.full(len(model.bodies), eps)
         sc[k] = 1.0
         bk = dataclasses.replace(body, masses=body.masses * sc, inertia_local=body.inertia_local * sc[:, None, None])
-        part = inverse_dynamics(model, bk, q, qd, qdd)
+        part = inverse_dynamics(model, bk, q, qd, qdd, a_root)
         tau_in, tau_g = ((getattr(part, a) - eps * getattr(total, a)) / (1.0 - eps) for a in ("tau_in", "tau_g"))
         out[name] = Torques(tau=tau_in + tau_g, tau_in=tau_in, tau_g=tau_g, method=total.method)
     return out

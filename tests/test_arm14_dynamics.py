@@ -475,3 +475,60 @@ def test_static_shoulder_moments_by_hand(body14):
     # abducted: the clavicle holds the arm up by a moment about -X_t (posterior); forward: about +Z_t
     np.testing.assert_allclose(A.shoulder_thorax[0], [-moment, 0.0, 0.0], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(A.shoulder_thorax[1], [0.0, 0.0, moment], rtol=1e-12, atol=1e-12)
+
+
+# --------------------------------------------------------------------------------------------------
+# Energy balance and the paper's recipe on arm14
+# --------------------------------------------------------------------------------------------------
+def _cubic(seed):
+    c = np.random.default_rng(seed).normal(size=(4, 14))
+
+    def q_of_t(t):
+        t = np.asarray(t, float)[:, None]
+        return c[0] + c[1] * t + c[2] * t**2 + c[3] * t**3
+
+    def traj(t):
+        t = np.asarray(t, float)[:, None]
+        return q_of_t(t[:, 0]), c[1] + 2 * c[2] * t + 3 * c[3] * t**2
+
+    def qdd(t):
+        return 2 * c[2] + 6 * c[3] * np.asarray(t, float)[:, None]
+
+    return q_of_t, traj, qdd
+
+
+def test_power_balance_and_kinetic_energy(body14):
+    """tau . qd = d(T + V)/dt (energy from the Jacobians, independent of the torque code), and
+    T = qd . M qd / 2 with M of the composite-rigid-body algorithm."""
+    _, traj, qdd_of_t = _cubic(13)
+    t = np.linspace(0.0, 0.5, 61)
+    q, qd = traj(t)
+    T = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd_of_t(t))
+    pb = dynamics.power_balance(ARM14, body14, traj, t, T.tau)
+    assert pb.relative_error <= 1e-8  # 6th-order difference at dt = 0.5 ms: measured ~4e-12
+    M = dynamics.mass_matrix(ARM14, body14, q)
+    ke = dynamics.kinetic_energy(ARM14, body14, q, qd)
+    np.testing.assert_allclose(ke, 0.5 * np.einsum("ni,nij,nj->n", qd, M, qd), rtol=1e-12)
+
+
+def test_paper_recipe_converges_to_the_exact_path(body14):
+    """Finite differences in time and in q (Secs. 5.1-5.2): error O(h^2) on a cubic."""
+    q_of_t, traj, qdd_of_t = _cubic(14)
+    t = np.linspace(0.0, 0.5, 41)
+    q, qd = traj(t)
+    T = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd_of_t(t))
+    errs = [np.abs(dynamics.inverse_dynamics_paper(ARM14, body14, q_of_t, t, h=h).tau - T.tau).max()
+            for h in (2e-3, 1e-3)]
+    assert errs[0] <= 1e-3 * np.abs(T.tau).max()
+    assert 3.0 <= errs[0] / errs[1] <= 5.0  # second order
+
+
+def test_body_split_sums_to_the_torques_with_a_moving_hip(body14):
+    q, qd, qdd = _states(14, 30, 15)
+    a = np.array([0.0, 0.0, 9.0])
+    parts = dynamics.body_torque_split(ARM14, body14, q, qd, qdd, a_root=a)
+    total = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd, a_root=a)
+    assert list(parts) == list(ARM14.bodies)
+    assert np.abs(sum(p.tau for p in parts.values()) - total.tau).max() <= 1e-12 * np.abs(total.tau).max()
+    # the torso is moved by the trunk joints 1-3 only: its share is zero on the others
+    assert np.abs(parts["torso"].tau[:, 3:]).max() <= 1e-12 * np.abs(total.tau).max()
