@@ -157,3 +157,39 @@ def test_keyframes_hold_the_swings_postures(tmp_path):
     mujoco.mj_resetDataKeyframe(M, d, mujoco.mj_name2id(M, mujoco.mjtObj.mjOBJ_KEY, "swing_start"))
     mujoco.mj_kinematics(M, d)
     assert np.abs(d.site_xpos[0] - r.chain.r_head_W[0]).max() <= 1e-12
+
+
+def test_cli_mjcf_exports_the_arm14_chain(tmp_path):
+    """`servelib model --mjcf F --chain arm14`: one MuJoCo body per chain body, hinges joint_1..14
+    in chain order, the mapping names each joint's label; frames and mj_inverse equal servelib's.
+    A serve's hip placement is the paper chain's only (one line on stderr, status 2)."""
+    out = tmp_path / "arm14.xml"
+    p = subprocess.run([sys.executable, "-m", "servelib.cli", "model", "--mjcf", str(out), "--chain", "arm14"],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    model = kin.ChainModel.from_data(chain="arm14")
+    body = dy.BodyParams.from_data(model)
+    M = mujoco.MjModel.from_xml_path(str(out))
+    D = mujoco.MjData(M)
+    mp = json.loads(urdf.mapping_path(out).read_text())
+    assert mp["chain"] == "arm14" and [j["label"] for j in mp["joints"]] == list(model.labels)
+    assert [M.body(i).name for i in range(1, M.nbody)] == list(model.bodies)
+    assert [M.joint(i).name for i in range(M.njnt)] == [f"joint_{n}" for n in model.chain_order]
+    np.testing.assert_array_equal(M.body_mass[1:], body.masses)
+    rng = np.random.default_rng(4)
+    q = rng.uniform(-np.pi, np.pi, (5, 14))
+    q[:, 6] = rng.uniform(0.3, 2.8, 5)  # away from the hanging arm (joints 6 and 8 collinear)
+    st = kin.forward_kinematics(model, q)
+    a = np.array([j["address"] for j in mp["joints"]])
+    for i in range(len(q)):
+        D.qpos[a] = q[i]
+        mujoco.mj_kinematics(M, D)
+        np.testing.assert_allclose(D.xpos[1:], st.o_body[i], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(D.xmat[1:].reshape(-1, 3, 3), st.R_body[i], rtol=0, atol=1e-12)
+    qd, qdd = rng.normal(0, 5, q.shape), rng.normal(0, 50, q.shape)
+    tau = engines.mujoco_inverse(engines.mujoco_chain(model, body), q, qd, qdd)
+    ours = dy.inverse_dynamics(model, body, q, qd, qdd).tau
+    assert np.abs(tau - ours).max() <= 1e-9 * np.abs(ours).max()
+    p = subprocess.run([sys.executable, "-m", "servelib.cli", "model", "--mjcf", str(tmp_path / "b.xml"),
+                        "--chain", "arm14", "--serve", "flat"], capture_output=True, text=True)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "chain" in p.stderr

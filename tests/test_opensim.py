@@ -126,3 +126,30 @@ def test_frame_fixed_xyz_angles():
     r = pipeline.run("paper", ("flat",)).serves["flat"]
     with pytest.raises(InputError, match="finite angles"):
         opensim_export.chain_to_osim(r.model, r.body, np.zeros(11), np.zeros(12))
+
+
+def test_arm14_model_loads_and_its_inverse_dynamics_equals_servelib(tmp_path):
+    """The anatomical chain as an OpenSim model: coordinates joint_1..joint_14, its six bodies
+    (plus one massless link between the collinear shoulder axes 6 and 8), and OpenSim's inverse
+    dynamics and marker positions equal servelib's."""
+    from servelib import dynamics, kinematics
+
+    model = kinematics.ChainModel.from_data(chain="arm14")
+    body = dynamics.BodyParams.from_data(model)
+    path = tmp_path / "arm14.osim"
+    path.write_text(opensim_export.chain_to_osim(model, body, -np.full(14, 3.0), np.full(14, 3.0)))
+    chain = engines.opensim_chain(path)
+    m, state, _ = chain
+    assert m.getNumCoordinates() == 14 and state.getNU() == 14
+    assert opensim_export.coordinate_names(model) == [f"joint_{n}" for n in range(1, 15)]
+    bs = m.getBodySet()
+    for k, b in enumerate(model.bodies):
+        assert bs.get(b).getMass() == body.masses[k]
+    rng = np.random.default_rng(6)
+    q, qd, qdd = rng.uniform(-2, 2, (4, 14)), rng.normal(0, 5, (4, 14)), rng.normal(0, 50, (4, 14))
+    ours = dynamics.inverse_dynamics(model, body, q, qd, qdd).tau
+    tau = engines.opensim_inverse_dynamics(chain, q, qd, qdd)
+    assert np.abs(tau - ours).max() <= 1e-9 * np.abs(ours).max()
+    st = kinematics.forward_kinematics(model, q)
+    np.testing.assert_allclose(engines.opensim_marker(chain, "elbow", q), st.o_body[:, 3], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(engines.opensim_marker(chain, "racket_head", q), st.r_head_W, rtol=0, atol=1e-12)

@@ -108,3 +108,32 @@ def test_cli_urdf_gives_servelibs_gravity_and_inertial_torques(tmp_path):
         assert np.abs(tau_ours[i] - tau_pin).max() <= 1e-12 * np.abs(tau_pin).max()
     # the gravity the mapping asks for is data/body.toml's (9.81 m/s^2 down, data/ball.toml)
     np.testing.assert_array_equal(mapping["gravity"], [0.0, 0.0, -9.81])
+
+
+def test_arm14_urdf_frames_and_masses_reach_pinocchio(tmp_path):
+    """Another chain (data/chains/arm14.toml): joints joint_1..joint_14 with their labels in
+    comments and in the mapping, its six bodies, and Pinocchio's joint frames equal servelib's."""
+    path = tmp_path / "arm14.urdf"
+    assert urdf.write_urdf(path, chain="arm14") == path
+    model = kin.ChainModel.from_data(chain="arm14")
+    body = dy.BodyParams.from_data(model)
+    text = path.read_text()
+    for n, lab in enumerate(model.labels, start=1):
+        assert f"<!-- joint {n}: {lab} -->" in text
+    mapping = json.loads(urdf.mapping_path(path).read_text())
+    assert [j["urdf_joint"] for j in mapping["joints"]] == [f"joint_{n}" for n in range(1, 15)]
+    pm = pin.buildModelFromUrdf(str(path))
+    pd = pm.createData()
+    for k, b in enumerate(model.bodies):
+        assert pm.inertias[pm.getJointId(f"joint_{model.body_frame_joint[b]}")].mass == body.masses[k]
+    q = np.random.default_rng(2).uniform(-np.pi, np.pi, size=(5, 14))
+    st = kin.forward_kinematics(model, q)
+    for i in range(len(q)):
+        x = np.empty(pm.nq)
+        for j in mapping["joints"]:
+            x[pm.idx_qs[pm.getJointId(j["urdf_joint"])]] = j["sign"] * q[i, j["joint"] - 1] + j["offset"]
+        pin.forwardKinematics(pm, pd, x)
+        for n in range(1, 15):
+            M = pd.oMi[pm.getJointId(urdf.joint_name(n, model))]
+            np.testing.assert_allclose(M.rotation, st.R_joint[i, n - 1], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(M.translation, st.o_joint[i, n - 1], rtol=0, atol=1e-12)
