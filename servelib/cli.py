@@ -1,5 +1,6 @@
 """The ``servelib`` command (floor 6): ``servelib reproduce``, ``servelib model --urdf FILE`` /
-``--mjcf FILE`` (``--serve S --mode M`` places the hip of that serve), ``servelib export opensim DIR
+``--mjcf FILE`` (``--serve S --mode M`` places the hip of that serve; ``--chain NAME`` exports another
+chain of ``data/chains/``), ``servelib export opensim DIR
 --serve S --mode M``, ``servelib serve [REQUEST.toml] --out DIR [flags]`` (design one serve,
 :mod:`servelib.serve`), ``servelib sensitivity --out DIR`` (:mod:`servelib.sensitivity`), ``servelib
 site --out DIR`` (the static site, :mod:`servelib.site`).

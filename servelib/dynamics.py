@@ -18,6 +18,13 @@ Two paths give the generalized joint torques of a trajectory ``q(t)``:
 Both split the torque into an inertial and a gravitational part (Sec. 5.3),
 ``tau_in = sum_k J_v,k^T m_k a_G,k + J_w,k^T N_k`` and ``tau_g = -sum_k J_v,k^T m_k g``, and return
 :class:`Torques` with ``tau = tau_in + tau_g`` exactly.
+The exact path also takes a prescribed world acceleration of the root (the hip), ``a_root``: it
+adds ``m_k a_root`` to every ``m_k a_G,k`` of ``tau_in`` (the gravity term with ``g`` replaced by
+``-a_root``), ``tau_g`` staying pure gravity.
+
+The chain is any :class:`~servelib.kinematics.ChainModel` (``paper12``, the paper's 12 joints and
+five bodies; ``arm14``, 14 joints and six bodies with a separate upper arm and forearm);
+:meth:`BodyParams.from_data` builds either chain's bodies from de Leva's (1996) segments.
 
 Sign convention: ``tau_i`` (N m) is the generalized force that the actuator at joint ``i`` exerts
 on the distal bodies about ``+n_i`` (the joint's unit axis, :func:`servelib.kinematics.forward_kinematics`
