@@ -18,6 +18,13 @@ Two paths give the generalized joint torques of a trajectory ``q(t)``:
 Both split the torque into an inertial and a gravitational part (Sec. 5.3),
 ``tau_in = sum_k J_v,k^T m_k a_G,k + J_w,k^T N_k`` and ``tau_g = -sum_k J_v,k^T m_k g``, and return
 :class:`Torques` with ``tau = tau_in + tau_g`` exactly.
+The exact path also takes a prescribed world acceleration of the root (the hip), ``a_root``: it
+adds ``m_k a_root`` to every ``m_k a_G,k`` of ``tau_in`` (the gravity term with ``g`` replaced by
+``-a_root``), ``tau_g`` staying pure gravity.
+
+The chain is any :class:`~servelib.kinematics.ChainModel` (``paper12``, the paper's 12 joints and
+five bodies; ``arm14``, 14 joints and six bodies with a separate upper arm and forearm);
+:meth:`BodyParams.from_data` builds either chain's bodies from de Leva's (1996) segments.
 
 Sign convention: ``tau_i`` (N m) is the generalized force that the actuator at joint ``i`` exerts
 on the distal bodies about ``+n_i`` (the joint's unit axis, :func:`servelib.kinematics.forward_kinematics`
@@ -65,6 +72,9 @@ PAPER_CHUNK = 256
 PAPER_TIME_STEP = 0.002
 
 _N_BODIES = len(BODIES)
+#: The bodies of an anatomical chain (``data/chains/arm14.toml``) that :meth:`BodyParams.from_data`
+#: builds from de Leva's separate upper arm, forearm and hand.
+ANATOMICAL_BODIES = ("torso", "clavicle", "upper_arm", "forearm", "hand", "racket")
 #: The columns of de Leva's (1996) Table 4 (``data/body.toml``).
 SEXES = ("male", "female")
 
@@ -123,7 +133,7 @@ class BodyParams:
     @classmethod
     def from_data(cls, model: ChainModel, data: DataFile | None = None, *, sex: str = "male",
                   stature: float | None = None, mass: float | None = None) -> "BodyParams":
-        """Lump de Leva's (1996) segments and a real racket into the model's five bodies.
+        """Lump de Leva's (1996) segments and a real racket into the model's bodies.
 
         ``sex`` (``"male"`` or ``"female"``) picks de Leva's Table 4 column (``de_leva`` or
         ``de_leva_female`` in ``data/body.toml``); ``stature`` (m) and ``mass`` (kg) default to the
@@ -132,23 +142,37 @@ class BodyParams:
         gyration with ``stature`` (relative to the stated subject). Pass a ``model`` whose lengths
         belong to the same player (:func:`servelib.body.player_model`).
 
-        Segment lengths are the model's (``model.lengths``, from ``data/kinematics.toml``):
+        The bodies are the chain's (``model.bodies``): the paper's five (``paper12``: torso,
+        clavicle, arm, hand, racket) or the anatomical six (``arm14``: torso, clavicle,
+        upper_arm, forearm, hand, racket). Segment lengths are the model's (``model.lengths``):
 
         * torso = trunk (CERV-MIDH, its length mapped onto the model's hip-to-sternal-notch
           ``L_torso``) + head/neck (stature-scaled, above ``L_torso``) + the opposite arm (straight,
-          hanging from the mirrored shoulder) - the shoulder girdle (which is the clavicle body);
+          hanging from the mirrored shoulder; upper arm + forearm of length ``L_distal`` on
+          ``paper12``, ``L_upper_arm + L_forearm`` on ``arm14``, split in de Leva's proportions,
+          and the stature-scaled hand) - the shoulder girdle (which is the clavicle body);
         * clavicle = shoulder girdle, a uniform rod of length ``L_clav``;
-        * distal arm = upper arm + forearm straight, ``L_distal`` split in de Leva's proportions,
-          combined by the parallel-axis theorem;
-        * hand = de Leva's hand (stature-scaled WJC-MET3 length);
+        * ``paper12``: distal arm = upper arm + forearm straight, ``L_distal`` split in de Leva's
+          proportions, combined by the parallel-axis theorem; hand = de Leva's hand
+          (stature-scaled WJC-MET3 length);
+        * ``arm14``: upper_arm, forearm, hand = de Leva's segments, each along ``-z`` of its frame
+          from its proximal joint centre (SJC, EJC, WJC), with the model's ``L_upper_arm``,
+          ``L_forearm`` and the stature-scaled hand length: centre of mass at
+          ``-f L e_z`` (``f`` de Leva's CM fraction from the proximal end);
         * racket = mass, balance and swingweight of a real frame, moved to its centre of mass.
 
-        Body axes: torso (x transverse, y sagittal, z longitudinal); arm and hand (x longitudinal,
-        y transverse = elbow hinge / thumb line, z sagittal); racket (heading = ``model.thumb``
-        longitudinal, face normal = ``model.palm``).
+        Body axes: torso (x transverse, y sagittal, z longitudinal); ``paper12`` arm and hand (x
+        longitudinal, y transverse = elbow hinge / thumb line, z sagittal); ``arm14`` upper_arm,
+        forearm and hand (z longitudinal, x medio-lateral, y antero-posterior: de Leva's transverse
+        radius about x, sagittal radius about y, longitudinal about z); racket (heading =
+        ``model.thumb`` longitudinal, face normal = ``model.palm``).
         """
         d = data if data is not None else load("body")
         L = model.lengths
+        anatomical = tuple(model.bodies) == ANATOMICAL_BODIES
+        if tuple(model.bodies) != BODIES and not anatomical:
+            raise InputError(f"model.bodies must be {BODIES} (paper12) or {ANATOMICAL_BODIES} (arm14), "
+                             f"got {tuple(model.bodies)}")
         if sex not in SEXES:
             raise InputError(f"sex must be one of {SEXES}, got {sex!r}")
         table = "de_leva" if sex == "male" else "de_leva_female"
@@ -201,7 +225,8 @@ class BodyParams:
         if not np.isclose(np.linalg.norm(u_opp), 1.0, atol=1e-12):
             raise DataFileError("body.toml: lumping.opposite_arm_direction must be a unit vector "
                                 f"(| |u| - 1 | <= 1e-12), has norm {np.linalg.norm(u_opp):g}")
-        m_oa, c_oa, I_oa_axial = _straight_arm(seg, scale_arm=L["distal_arm"], hand_scale=scale)
+        arm_length = L["upper_arm"] + L["forearm"] if anatomical else L["distal_arm"]
+        m_oa, c_oa, I_oa_axial = _straight_arm(seg, scale_arm=arm_length, hand_scale=scale)
         shoulder_opp = np.array([-Lc, 0.0, Lt])
         R_oa = _arm_frame(u_opp)
         parts.append((m_oa, shoulder_opp + R_oa @ c_oa, R_oa @ I_oa_axial @ R_oa.T))
@@ -210,23 +235,27 @@ class BodyParams:
         parts.append((-m_sg, np.array([0.0, 0.0, Lt]) + c_sg, -I_sg))
         m_torso, c_torso, I_torso = _combine(parts)
 
-        # -- distal arm: upper arm + forearm, straight along x --------------------------------------
-        m_ua, l_ua, f_ua, r_ua = seg("upper_arm")
-        m_fa, l_fa, f_fa, r_fa = seg("forearm")
-        Ld = L["distal_arm"]
-        lu, lf = Ld * l_ua / (l_ua + l_fa), Ld * l_fa / (l_ua + l_fa)
-        m_arm, c_arm, I_arm = _combine([
-            (m_ua, np.array([f_ua * lu, 0.0, 0.0]), diag(m_ua, lu, r_ua, (2, 1, 0))),
-            (m_fa, np.array([lu + f_fa * lf, 0.0, 0.0]), diag(m_fa, lf, r_fa, (2, 1, 0)))])
+        if anatomical:
+            segments = _anatomical_segments(seg, diag, L, scale)
+        else:
+            # -- distal arm: upper arm + forearm, straight along x ----------------------------------
+            m_ua, l_ua, f_ua, r_ua = seg("upper_arm")
+            m_fa, l_fa, f_fa, r_fa = seg("forearm")
+            Ld = L["distal_arm"]
+            lu, lf = Ld * l_ua / (l_ua + l_fa), Ld * l_fa / (l_ua + l_fa)
+            m_arm, c_arm, I_arm = _combine([
+                (m_ua, np.array([f_ua * lu, 0.0, 0.0]), diag(m_ua, lu, r_ua, (2, 1, 0))),
+                (m_fa, np.array([lu + f_fa * lf, 0.0, 0.0]), diag(m_fa, lf, r_fa, (2, 1, 0)))])
 
-        # -- hand -----------------------------------------------------------------------------------
-        m_hd, l_hd, f_hd, r_hd = seg("hand")
-        lhd = l_hd * scale
-        if f_hd * lhd >= L["hand"]:
-            raise DataFileError(f"body.toml: the hand's centre of mass ({f_hd * lhd:.3f} m) must lie "
-                                f"between the wrist and the grip (L_hand = {L['hand']} m)")
-        c_hand = np.array([f_hd * lhd, 0.0, 0.0])
-        I_hand = diag(m_hd, lhd, r_hd, (2, 1, 0))
+            # -- hand -------------------------------------------------------------------------------
+            m_hd, l_hd, f_hd, r_hd = seg("hand")
+            lhd = l_hd * scale
+            if f_hd * lhd >= L["hand"]:
+                raise DataFileError(f"body.toml: the hand's centre of mass ({f_hd * lhd:.3f} m) must lie "
+                                    f"between the wrist and the grip (L_hand = {L['hand']} m)")
+            c_hand = np.array([f_hd * lhd, 0.0, 0.0])
+            I_hand = diag(m_hd, lhd, r_hd, (2, 1, 0))
+            segments = [(m_arm, c_arm, I_arm), (m_hd, c_hand, I_hand)]
 
         # -- racket ----------------------------------------------------------------------------------
         m_r = d.number("racket.mass", "kg", 0.2, 0.5)
@@ -250,16 +279,32 @@ class BodyParams:
         I_rkt = tw * np.outer(t_ax, t_ax) + I_swing * np.outer(w_ax, w_ax) + (I_swing + tw) * np.outer(n_ax, n_ax)
 
         g = d.array("gravity.g", "m/s^2", (3,), -20.0, 20.0)
-        masses = np.array([m_torso, m_sg, m_arm, m_hd, m_r])
-        inertia = np.array([I_torso, I_sg, I_arm, I_hand, I_rkt])
+        masses = np.array([m_torso, m_sg] + [p[0] for p in segments] + [m_r])
+        inertia = np.array([I_torso, I_sg] + [p[2] for p in segments] + [I_rkt])
         for k, (m_k, I_k) in enumerate(zip(masses, inertia)):  # the lumped bodies must be rigid bodies
             ev = np.linalg.eigvalsh(0.5 * (I_k + I_k.T))
             if not m_k > 0 or ev[0] <= 0 or ev[0] + ev[1] < ev[2] * (1 - 1e-9):
-                raise DataFileError(f"{d.path.name}: the lumped {BODIES[k]} (mass {m_k:.4g} kg, principal moments "
+                raise DataFileError(f"{d.path.name}: the lumped {model.bodies[k]} (mass {m_k:.4g} kg, principal moments "
                                     f"{np.round(ev, 6).tolist()} kg m^2) is not a rigid body: need mass > 0, "
                                     "moments > 0 and each moment <= the sum of the other two")
-        return cls(masses=masses, com_local=np.array([c_torso, c_sg, c_arm, c_hand, c_rkt]),
+        return cls(masses=masses, com_local=np.array([c_torso, c_sg] + [p[1] for p in segments] + [c_rkt]),
                    inertia_local=inertia, g=g, subject=f"{sex}, {stature:.2f} m, {M:.0f} kg (de Leva 1996)")
+
+
+def _anatomical_segments(seg, diag, L, scale):
+    """``[(mass, com, inertia)]`` of de Leva's upper arm, forearm and hand as separate bodies
+    (``arm14``): each along ``-z`` of its own frame from its proximal joint centre, lengths
+    ``L_upper_arm``, ``L_forearm`` (the model's) and the stature-scaled hand; radii (sagittal,
+    transverse, longitudinal) about the frame's (y, x, z)."""
+    out = []
+    for name, length in (("upper_arm", L["upper_arm"]), ("forearm", L["forearm"]), ("hand", None)):
+        m, l_ref, f, r = seg(name)
+        ll = l_ref * scale if length is None else length
+        if length is None and f * ll >= L["hand"]:
+            raise DataFileError(f"body.toml: the hand's centre of mass ({f * ll:.3f} m) must lie "
+                                f"between the wrist and the grip (L_hand = {L['hand']} m)")
+        out.append((m, np.array([0.0, 0.0, -f * ll]), diag(m, ll, r, (1, 0, 2))))
+    return out
 
 
 def _straight_arm(seg, scale_arm, hand_scale):
@@ -446,12 +491,15 @@ def _body_consts(body: BodyParams):
     return (body.masses[None, :, None], body.com_local, body.inertia_local, body.g[:, None, None])
 
 
-def _exact_block(ch, body_c, qc, qdc, qddc, work=None):
+def _exact_block(ch, body_c, qc, qdc, qddc, work=None, a_root=None):
     """(2, 12, N) chain-ordered [tau_in, tau_g] for one block of samples (exact path).
 
     ``work``: dict of work arrays kept by the caller across blocks of one call
     (:func:`servelib.kinematics.work_array`): every block writes into the same, already-mapped
     memory instead of allocating (and page-faulting) fresh temporaries; the result lives there too.
+    ``a_root``: (3, N) world acceleration of the root (m/s^2) or ``None``; it adds
+    ``n_j . (sum_k m_k (G_k - o_j)) x a_root`` to ``tau_in``: the gravity term with ``-g``
+    replaced by ``a_root`` (every body's centre of mass accelerates by ``a_root`` more).
     """
     m, c_loc, I_loc, g = body_c
     Rb, ob, d, axis, o = chain_frames(ch, qc, work=work)  # Rb (5, 3col, 3row, N)
@@ -517,7 +565,14 @@ def _exact_block(ch, body_c, qc, qdc, qddc, work=None):
     np.subtract(Wg[:3], PQ[:, :ng], out=Mo[:, 0])
     Mo[:, 1] = PQ[:, ng:]
     # tau_j = n_j . (moment of the distal bodies' wrench about o_j)   (Eq. projection)
-    return np.einsum("cjn,cxjn->xjn", axis, Mo[:, :, ch.grp], out=buf("tau", 2, J))
+    tau = np.einsum("cjn,cxjn->xjn", axis, Mo[:, :, ch.grp], out=buf("tau", 2, J))
+    if a_root is not None:  # the root's acceleration: sum m_k (G_k - o_g) x a_root, as gravity
+        Qr = buf("Qr", 5, 1)
+        Qr[:3, 0] = a_root
+        Qr[3:] = Qr[:2]
+        PQr = _cross5(P[:, ng:], Qr, out=buf("PQr", 3, ng), tmp=buf("tmp5", 3, ng))
+        tau[0] += np.einsum("cjn,cjn->jn", axis, PQr[:, ch.grp])
+    return tau
 
 
 def _check_joint_array(name, x, nj=N_JOINTS):
@@ -544,17 +599,24 @@ def _result(tx, method, h=None):
     return Torques(tau=tau_in + tau_g, tau_in=tau_in, tau_g=tau_g, method=method, h=h)
 
 
-def inverse_dynamics(model: ChainModel, body: BodyParams, q, qd, qdd) -> Torques:
+def inverse_dynamics(model: ChainModel, body: BodyParams, q, qd, qdd, a_root=None) -> Torques:
     """Joint torques of Sec. 5 with exact kinematics (virtual-power projection, Eq. projection).
 
     Parameters
     ----------
     model : ChainModel
-        The 12-DOF chain (Sec. 2).
+        The chain (Sec. 2; ``paper12`` has 12 joints and five bodies).
     body : BodyParams
-        Masses, centres of mass and inertias of the five bodies (Sec. 5.1) and ``g``.
-    q, qd, qdd : array_like (N, 12) or (12,)
-        Joint angles (rad), velocities (rad/s) and accelerations (rad/s^2), paper order.
+        Masses, centres of mass and inertias of the chain's bodies (Sec. 5.1) and ``g``.
+    q, qd, qdd : array_like (N, n_joints) or (n_joints,)
+        Joint angles (rad), velocities (rad/s) and accelerations (rad/s^2), joint-number order
+        (the paper's on ``paper12``).
+    a_root : array_like (N, 3) or (3,), optional
+        World (body-frame) acceleration of the chain's root, the hip, m/s^2: a prescribed
+        translation of the hip (e.g. a vertical hip drive), which does not rotate the chain. Every
+        centre of mass accelerates by ``a_root`` more, so ``tau_in`` gains
+        ``n_i . sum_k (G_k - o_i) x m_k a_root``: the gravity term with ``g`` replaced by
+        ``-a_root`` (``tau_g`` stays pure gravity). ``None`` (default): the hip stands still.
 
     Returns
     -------
@@ -582,12 +644,17 @@ def inverse_dynamics(model: ChainModel, body: BodyParams, q, qd, qdd) -> Torques
     ch = _chain(model)
     bc = _body_consts(body)
     n = q.shape[0]
+    if a_root is not None:
+        a_root = as_finite_array("a_root", a_root)
+        if a_root.shape not in ((3,), (n, 3)):
+            raise InputError(f"a_root must have shape ({n}, 3) or (3,) (root acceleration, m/s^2), got {a_root.shape}")
+        a_root = np.ascontiguousarray(np.broadcast_to(a_root, (n, 3)).T)
     tau_in, tau_g = np.empty((n, ch.n)), np.empty((n, ch.n))
     work, starts = thread_work("inverse_dynamics"), blocks(n, CHUNK)  # work arrays shared by the blocks
     for a in starts:  # chain-ordered, samples last, one block at a time
         b = min(n, a + starts.step)
         qc, qdc, qddc = (x[a:b].T[ch.to_chain] for x in (q, qd, qdd))
-        tx = _exact_block(ch, bc, qc, qdc, qddc, work)
+        tx = _exact_block(ch, bc, qc, qdc, qddc, work, None if a_root is None else a_root[:, a:b])
         tau_in[a:b] = tx[0, ch.to_paper].T
         tau_g[a:b] = tx[1, ch.to_paper].T
     return Torques(tau=tau_in + tau_g, tau_in=tau_in, tau_g=tau_g, method="exact")
@@ -735,8 +802,8 @@ def kinetic_energy(model: ChainModel, body: BodyParams, q, qd) -> np.ndarray:
         :mod:`servelib.kinematics` (Eqs. 11, 12); ``I_k = R_k I_k^body R_k^T`` in the world frame
         (Eq. 28, Sec. 5.1). Equals ``qd . M(q) qd / 2`` (:func:`mass_matrix`).
     """
-    _check_body(body)
-    q, qd = (_check_joint_array(nm, x) for nm, x in (("q", q), ("qd", qd)))
+    _check_body(body, model)
+    q, qd = (_check_joint_array(nm, x, model.n_joints) for nm, x in (("q", q), ("qd", qd)))
     if q.shape != qd.shape:
         raise InputError(f"q and qd must have the same shape, got {q.shape}, {qd.shape}")
     st, _, v, w = _energy_terms(model, body, q, qd)
@@ -751,8 +818,8 @@ def potential_energy(model: ChainModel, body: BodyParams, q) -> np.ndarray:
     ``G_k`` is the centre of mass of body ``k`` in the body (world) frame (m) and ``g`` is
     ``body.g`` (m/s^2, z up), so ``V = sum_k m_k |g| z_k`` for ``g = (0, 0, -|g|)``. Returns ``(N,)``.
     """
-    _check_body(body)
-    q = _check_joint_array("q", q)
+    _check_body(body, model)
+    q = _check_joint_array("q", q, model.n_joints)
     _, G, _, _ = _energy_terms(model, body, q)
     return -np.einsum("k,nki,i->n", body.masses, G, body.g)
 
@@ -880,7 +947,7 @@ def mass_matrix(model: ChainModel, body: BodyParams, q) -> np.ndarray:
     return Mc[:, P[:, None], P[None, :]].reshape(batch + (NJ, NJ))
 
 
-def body_torque_split(model: ChainModel, body: BodyParams, q, qd, qdd) -> dict:
+def body_torque_split(model: ChainModel, body: BodyParams, q, qd, qdd, a_root=None) -> dict:
     """The joint torques split by the body whose motion and weight they carry (Eq. 29's sum over k).
 
     The projection ``tau = sum_k [J_v,k^T F_k + J_w,k^T N_k]`` (Eq. 29) is a sum of one term per
@@ -892,25 +959,27 @@ def body_torque_split(model: ChainModel, body: BodyParams, q, qd, qdd) -> dict:
     Parameters
     ----------
     model, body : ChainModel, BodyParams
-    q, qd, qdd : array_like (N, 12) or (12,)
-        Joint angles (rad), rates (rad/s) and accelerations (rad/s^2), paper order.
+    q, qd, qdd : array_like (N, n_joints) or (n_joints,)
+        Joint angles (rad), rates (rad/s) and accelerations (rad/s^2), joint-number order.
+    a_root : array_like (N, 3) or (3,), optional
+        The hip's prescribed world acceleration, m/s^2 (:func:`inverse_dynamics`).
 
     Returns
     -------
     dict
-        ``body name -> Torques`` (N m, (N, 12)), in :data:`~servelib.kinematics.BODIES` order; the
-        five ``tau`` (and ``tau_in``, ``tau_g``) sum to :func:`inverse_dynamics`' to rounding. Body
+        ``body name -> Torques`` (N m, (N, n_joints)), in ``model.bodies`` order; the
+        ``tau`` (and ``tau_in``, ``tau_g``) sum to :func:`inverse_dynamics`' to rounding. Body
         ``k`` contributes only to the joints that move it (zero on the joints distal to it).
     """
     _check_body(body, model)
     eps = 1e-3
-    total = inverse_dynamics(model, body, q, qd, qdd)
+    total = inverse_dynamics(model, body, q, qd, qdd, a_root)
     out = {}
     for k, name in enumerate(model.bodies):
         sc = np.full(len(model.bodies), eps)
         sc[k] = 1.0
         bk = dataclasses.replace(body, masses=body.masses * sc, inertia_local=body.inertia_local * sc[:, None, None])
-        part = inverse_dynamics(model, bk, q, qd, qdd)
+        part = inverse_dynamics(model, bk, q, qd, qdd, a_root)
         tau_in, tau_g = ((getattr(part, a) - eps * getattr(total, a)) / (1.0 - eps) for a in ("tau_in", "tau_g"))
         out[name] = Torques(tau=tau_in + tau_g, tau_in=tau_in, tau_g=tau_g, method=total.method)
     return out
