@@ -34,6 +34,11 @@ Timelines
 
 Entity paths (``<serve>`` in ``flat, slice, kick``; ``<j>`` in ``1..12``)
 -------------------------------------------------------------------------
+Those of the paper's chain. Another chain (``ServeRecordingData.model``, :func:`chain_layout`) has
+one capsule per body of its own (``arm14``: ``torso/clavicle/upper_arm/forearm/hand/racket``), one
+joint point per body origin (with the elbow), its joints' axes, and ``angles/<joint>/<serve>``,
+``torques/<joint>/<serve>/<part>`` named by its joint labels (``angles/elbow_flexion/flat``).
+
 ``world``                               view coordinates (right-handed, z up), static
 ``world/court/lines``, ``world/court/net``  court lines and net (cord, sticks, strap), static
 ``world/<serve>/body``                  static transform court <- body frame (the server's position)
@@ -82,7 +87,8 @@ from servelib.errors import InputError, as_finite_array, check_range
 from servelib.figures.body import RacketFace
 from servelib.figures.style import MODES, SERVE_COLORS_RGB, SERVES
 from servelib.io import atomic_write_bytes
-from servelib.kinematics import BODIES, N_JOINTS, ChainState
+from servelib.figures.body import joints_by_body
+from servelib.kinematics import BODIES, N_JOINTS, ChainModel, ChainState
 
 #: Application ids, one per kind of file: the viewer keys its stored layouts by application id, so
 #: a single-serve file never opens in the layout of the side-by-side file (or the reverse).
@@ -108,7 +114,9 @@ JOINT_AXIS_LENGTH = 0.15     # m, joint-axis arrows
 FACE_POINTS = 33             # vertices of the closed face outline
 #: Capsule radii of the drawn bodies (a stick figure with some volume; the dynamics use Sec. 5's
 #: inertias, not these).
-SEGMENT_RADII = {"torso": 0.11, "clavicle": 0.045, "arm": 0.04, "hand": 0.03, "racket": 0.012}
+SEGMENT_RADII = {"torso": 0.11, "clavicle": 0.045, "arm": 0.04, "upper_arm": 0.04, "forearm": 0.035, "hand": 0.03,
+                 "racket": 0.012}
+SEGMENT_RADIUS = 0.035       # m, a body of another chain not named in SEGMENT_RADII
 GHOST_RADIUS_SCALE = 1.6     # the ghost's capsules are this much thicker, so they show around the body
 #: The static stand-in below the hip (not modelled: the chain starts at the hip): pelvis half-width,
 #: leg radius and the feet's half-spread, m.
@@ -158,6 +166,91 @@ def _opt(name, v, shape=None):
 
 
 @dataclass(frozen=True)
+class ChainLayout:
+    """How a chain appears in a recording: entity names, tab names and groups, all from the chain.
+
+    Attributes
+    ----------
+    name : str
+        Chain name (``paper12``, ``arm14``, ...).
+    bodies : tuple of str
+        The rigid bodies, root to tip: one capsule entity each, each under its parent.
+    segment_end : dict
+        ``{body: chain point}``: each capsule runs from its body's origin to the next body's origin
+        (the last body's to the racket head).
+    keys : tuple of str
+        Entity name of each joint (``q`` order): ``theta<j>`` on the paper's chain, the joint's
+        label in lower case with ``_`` for spaces (``elbow_flexion``) on another.
+    labels : tuple of str
+        Anatomical name of each joint (tabs, series names).
+    symbols : tuple of str
+        Short name of each joint: ``θ<j>`` (paper12), ``q<j>`` (another chain).
+    point_joints : dict
+        ``{chain point: the joints located there}`` (the joint points' labels).
+    groups : tuple
+        ``(name, joint numbers, active joint)`` of each group of joint tabs.
+    """
+
+    name: str
+    bodies: tuple
+    segment_end: dict
+    keys: tuple
+    labels: tuple
+    symbols: tuple
+    point_joints: dict
+    groups: tuple
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.keys)
+
+
+def _slug(label: str) -> str:
+    return re.sub(r"[^0-9a-z]+", "_", label.lower()).strip("_")
+
+
+def _joint_span(numbers, symbol: str) -> str:
+    """``"q9-10"`` for consecutive joints, ``"q9, q11"`` otherwise."""
+    n = sorted(numbers)
+    if n == list(range(n[0], n[-1] + 1)):
+        return f"{symbol}{n[0]}" if len(n) == 1 else f"{symbol}{n[0]}-{n[-1]}"
+    return ", ".join(f"{symbol}{j}" for j in n)
+
+
+def chain_layout(model: ChainModel | None = None) -> ChainLayout:
+    """The :class:`ChainLayout` of ``model`` (``None``: the paper's chain, the names of
+    :data:`SEGMENT_END`, :data:`JOINT_LABELS`, :data:`JOINT_POINTS`, :data:`ARM_JOINTS`).
+
+    On another chain the joint tabs form two groups, the joints of the proximal half of the bodies
+    and those of the distal half (each group named by its bodies)."""
+    if model is None or model.name == "paper12":
+        others = tuple(j for j in range(1, N_JOINTS + 1) if j not in ARM_JOINTS)
+        return ChainLayout("paper12", BODIES, dict(SEGMENT_END), tuple(f"theta{j}" for j in range(1, N_JOINTS + 1)),
+                           JOINT_LABELS, tuple(f"θ{j}" for j in range(1, N_JOINTS + 1)), dict(JOINT_POINTS),
+                           (("arm joints", ARM_JOINTS, 7), ("trunk, shoulder and grip joints", others, others[0])))
+    if not isinstance(model, ChainModel):
+        raise InputError(f"model must be a ChainModel, got {type(model).__name__}")
+    labels = model.labels
+    keys = tuple(_slug(lb) or f"q{j}" for j, lb in enumerate(labels, 1))
+    if len(set(keys)) != len(keys):
+        keys = tuple(f"q{j}_{k}" for j, k in enumerate(keys, 1))
+    by_body = joints_by_body(model)
+    points = dict(zip(model.bodies, model.points))
+    ends = dict(zip(model.bodies, (*model.points[1:], "head")))
+    half = (len(model.bodies) + 1) // 2
+    groups = []
+    for part in (model.bodies[:half], model.bodies[half:]):
+        joints = tuple(sorted(j for b in part for j in by_body[b]))
+        if joints:
+            names = [b.replace("_", " ") for b in part]
+            title = (names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]) + " joints"
+            groups.append((title, joints, joints[0]))
+    return ChainLayout(model.name, tuple(model.bodies), ends, keys, labels,
+                       tuple(f"q{j}" for j in range(1, len(labels) + 1)),
+                       {points[b]: _joint_span(by_body[b], "q") for b in model.bodies}, tuple(groups))
+
+
+@dataclass(frozen=True)
 class ServeRecordingData:
     """Everything one serve's recording shows (all arrays SI; angles in rad).
 
@@ -192,6 +285,10 @@ class ServeRecordingData:
         The forward-dynamics replay by multiple shooting (:class:`servelib.replay.ShootingPath`):
         times (K,) s in ``[0, T]``, angles (K, 12) rad, their forward kinematics (batch ``(K,)``,
         body frame), the restart times (S,) s and the largest end error, rad.
+    model : ChainModel, optional
+        The chain ``q`` is of: its bodies, points and joint labels name the capsules and series
+        (:func:`chain_layout`); ``None``: the paper's 12-joint chain. The arrays' joint axis is
+        ``model.n_joints`` long and ``chain`` has one origin per body.
     """
 
     t: np.ndarray
@@ -213,15 +310,26 @@ class ServeRecordingData:
     ghost_chain: ChainState | None = None
     ghost_restarts: np.ndarray | None = None
     ghost_q_error: float | None = None
+    model: ChainModel | None = None
+
+    @property
+    def layout(self) -> ChainLayout:
+        """The chain's names in the recording (:func:`chain_layout`)."""
+        return chain_layout(self.model)
 
     def __post_init__(self):
+        lay = self.layout
+        nj, nb = lay.n_joints, len(lay.bodies)
+        if self.model is None and np.ndim(self.q) == 2 and np.shape(self.q)[1] not in (N_JOINTS,):
+            raise InputError(f"q has {np.shape(self.q)[1]} joints: pass the chain's model= for a chain other than "
+                             f"the paper's {N_JOINTS} joints")
         t = as_finite_array("t", self.t)
         if t.ndim != 1 or t.size < 2 or np.any(np.diff(t) <= 0):
             raise InputError(f"t must be a strictly increasing 1-D array of >= 2 times (s), got shape {t.shape}")
         n = t.size
         fields = {"t": t}
         for name in ("q", "tau", "tau_in", "tau_g"):
-            fields[name] = as_finite_array(name, getattr(self, name), (n, N_JOINTS))
+            fields[name] = as_finite_array(name, getattr(self, name), (n, nj))
         fields["racket_velocity"] = as_finite_array("racket_velocity", self.racket_velocity, (n, 3))
         bt = as_finite_array("ball_t", self.ball_t)
         if bt.ndim != 1 or bt.size < 2 or bt[0] != 0 or np.any(np.diff(bt) <= 0):
@@ -230,9 +338,12 @@ class ServeRecordingData:
         fields["ball_t"] = bt
         fields["ball_r"] = as_finite_array("ball_r", self.ball_r, (bt.size, 3))
         fields["server_position"] = as_finite_array("server_position", self.server_position, (3,))
-        if not isinstance(self.chain, ChainState) or self.chain.o_body.shape != (n, len(BODIES), 3):
+        if not isinstance(self.chain, ChainState) or self.chain.o_body.shape != (n, nb, 3):
             raise InputError(f"chain must be a ChainState of batch shape ({n},) (forward kinematics "
-                             "at the q samples)")
+                             f"at the q samples) with the {nb} bodies of the chain {lay.name!r}")
+        if self.model is not None and tuple(self.chain.point_names) != tuple(self.model.points):
+            raise InputError(f"chain has the points {self.chain.point_names}, the model {self.model.name!r} "
+                             f"{self.model.points}: pass the forward kinematics of that model")
         for k, v in fields.items():
             object.__setattr__(self, k, _ro(v))
         object.__setattr__(self, "ball_v", _opt("ball_v", self.ball_v, (bt.size, 3)))
@@ -245,9 +356,9 @@ class ServeRecordingData:
             object.__setattr__(self, "bounce_time", check_range("bounce_time", self.bounce_time, 0.0,
                                                                 float(bt[-1]), "s", lo_open=True))
             object.__setattr__(self, "bounce_point", _opt("bounce_point", self.bounce_point, (3,)))
-        self._check_ghost()
+        self._check_ghost(nj, nb)
 
-    def _check_ghost(self):
+    def _check_ghost(self, nj: int = N_JOINTS, nb: int = len(BODIES)):
         parts = (self.ghost_t, self.ghost_q, self.ghost_chain, self.ghost_restarts)
         if all(p is None for p in parts):
             return
@@ -258,9 +369,9 @@ class ServeRecordingData:
                 or gt[-1] > self.T + 1e-12):
             raise InputError(f"ghost_t must be strictly increasing times in [0, T = {self.T:g}] s, got shape {gt.shape}")
         object.__setattr__(self, "ghost_t", _ro(gt))
-        object.__setattr__(self, "ghost_q", _opt("ghost_q", self.ghost_q, (gt.size, N_JOINTS)))
+        object.__setattr__(self, "ghost_q", _opt("ghost_q", self.ghost_q, (gt.size, nj)))
         object.__setattr__(self, "ghost_restarts", _opt("ghost_restarts", self.ghost_restarts))
-        if not isinstance(self.ghost_chain, ChainState) or self.ghost_chain.o_body.shape != (gt.size, len(BODIES), 3):
+        if not isinstance(self.ghost_chain, ChainState) or self.ghost_chain.o_body.shape != (gt.size, nb, 3):
             raise InputError(f"ghost_chain must be a ChainState of batch shape ({gt.size},) (forward kinematics at ghost_q)")
 
     @property
@@ -269,7 +380,8 @@ class ServeRecordingData:
         return float(self.t[-1])
 
     def points_C(self) -> dict:
-        """Chain points (hip, sternum, shoulder, wrist, grip, head) in the court frame, (N, 3) m."""
+        """Chain points (each body's origin, then the head; paper12: hip, sternum, shoulder, wrist,
+        grip, head) in the court frame, (N, 3) m."""
         return {k: np.asarray(v) + self.server_position for k, v in self.chain.points().items()}
 
     def contact_C(self) -> np.ndarray:
@@ -342,21 +454,25 @@ def court_strips(court) -> dict:
     return {"lines": lines, "net": net}
 
 
-def body_path(base: str, body: str) -> str:
-    """Entity path of ``body`` under ``base``: each body under its parent (``base/torso/clavicle/...``)."""
-    names = list(SEGMENT_END)
+def body_path(base: str, body: str, bodies: tuple | None = None) -> str:
+    """Entity path of ``body`` under ``base``: each body under its parent (``base/torso/clavicle/...``);
+    ``bodies``: the chain's, root to tip (default the paper's, :data:`SEGMENT_END`)."""
+    names = list(SEGMENT_END if bodies is None else bodies)
+    if body not in names:
+        raise InputError(f"body must be one of {names}, got {body!r}")
     return "/".join([base, *names[:names.index(body) + 1]])
 
 
-def segment_transforms(chain: ChainState) -> dict:
+def segment_transforms(chain: ChainState, bodies: tuple | None = None) -> dict:
     """Each body's pose relative to its parent: ``{body: (translation (N, 3) m, rotation (N, 3, 3))}``.
 
     The torso's is relative to the body frame (its origin at the hip, Sec. 2.1); every other body's
     is in its parent's frame: ``t_k = R_{k-1}^T (o_k - o_{k-1})``, ``R = R_{k-1}^T R_k`` (``R_body``,
-    ``o_body`` of the forward kinematics), so that composing them down the tree gives the chain."""
+    ``o_body`` of the forward kinematics), so that composing them down the tree gives the chain.
+    ``bodies``: the chain's body names, root to tip (default the paper's)."""
     R, o = np.asarray(chain.R_body), np.asarray(chain.o_body)
     out = {}
-    for k, b in enumerate(SEGMENT_END):
+    for k, b in enumerate(SEGMENT_END if bodies is None else bodies):
         if k == 0:
             out[b] = (o[:, 0], R[:, 0])
         else:
@@ -366,12 +482,14 @@ def segment_transforms(chain: ChainState) -> dict:
     return out
 
 
-def segment_vectors(chain: ChainState) -> dict:
+def segment_vectors(chain: ChainState, segment_end: dict | None = None) -> dict:
     """Each body's segment in its own frame (constant for a rigid body): ``{body: (3,) m}``, from
-    its origin to the chain point :data:`SEGMENT_END` names (taken at the first sample)."""
+    its origin to the chain point ``segment_end`` names (default :data:`SEGMENT_END`; a
+    :class:`ChainLayout`'s for another chain), taken at the first sample."""
+    ends = SEGMENT_END if segment_end is None else segment_end
     p = chain.points()
     R, o = np.asarray(chain.R_body), np.asarray(chain.o_body)
-    return {b: R[0, k].T @ (np.asarray(p[SEGMENT_END[b]])[0] - o[0, k]) for k, b in enumerate(SEGMENT_END)}
+    return {b: R[0, k].T @ (np.asarray(p[ends[b]])[0] - o[0, k]) for k, b in enumerate(ends)}
 
 
 def _capsule(a, b, radius: float) -> dict:
@@ -395,8 +513,9 @@ def _capsules(caps: list[dict]) -> dict:
 
 
 def _face_local(chain: ChainState, face_half: RacketFace, n: int = FACE_POINTS):
-    """The face outline (n, 3) and a triangle fan of the string bed in the racket frame, m."""
-    k = BODIES.index("racket")
+    """The face outline (n, 3) and a triangle fan of the string bed in the racket frame (the last
+    body's), m."""
+    k = np.shape(chain.R_body)[-3] - 1
     R = np.asarray(chain.R_body[0, k])
     centre = R.T @ (np.asarray(chain.r_head_W[0]) - np.asarray(chain.o_body[0, k]))
     u = R.T @ np.asarray(chain.v_rkt_W[0])
@@ -410,21 +529,24 @@ def _face_local(chain: ChainState, face_half: RacketFace, n: int = FACE_POINTS):
 
 
 def _log_body(rec, base: str, chain: ChainState, idx: list, rgba, radius_scale: float,
-              face_half: RacketFace, *, face: bool, hold=None) -> None:
-    """The five bodies as capsules on a Transform3D tree under ``base`` (static geometry in each
-    body's frame, time-varying transforms). ``hold``: a ``time_to_impact`` (s) before this swing's
-    start from which the first pose is shown (a shorter swing beside a longer one holds its
-    initial posture until it starts, instead of its capsules falling back to the parent frame)."""
+              face_half: RacketFace, *, face: bool, hold=None, layout: ChainLayout | None = None) -> None:
+    """The chain's bodies (``layout``, default the paper's five) as capsules on a Transform3D tree
+    under ``base`` (static geometry in each body's frame, time-varying transforms). ``hold``: a
+    ``time_to_impact`` (s) before this swing's start from which the first pose is shown (a shorter
+    swing beside a longer one holds its initial posture until it starts, instead of its capsules
+    falling back to the parent frame)."""
     s = dict(strict=True)
-    vec = segment_vectors(chain)
-    tfs = segment_transforms(chain)
-    for b in SEGMENT_END:
-        path = body_path(base, b)
+    lay = layout or chain_layout()
+    vec = segment_vectors(chain, lay.segment_end)
+    tfs = segment_transforms(chain, lay.bodies)
+    racket = lay.bodies[-1]
+    for b in lay.bodies:
+        path = body_path(base, b, lay.bodies)
         end = vec[b]
-        if b == "racket":  # the shaft to the throat of the head
+        if b == racket:  # the shaft to the throat of the head
             ring, centre, u, verts, tris = _face_local(chain, face_half)
             end = centre - face_half.half_length * u
-        cap = _capsule(np.zeros(3), end, SEGMENT_RADII[b] * radius_scale)
+        cap = _capsule(np.zeros(3), end, SEGMENT_RADII.get(b, SEGMENT_RADIUS) * radius_scale)
         rec.log(path, rr.Capsules3D(**_capsules([cap]), colors=[rgba], labels=[b], show_labels=False, fill_mode="solid"),
                 static=True, **s)
         tr, R = tfs[b]
@@ -433,7 +555,7 @@ def _log_body(rec, base: str, chain: ChainState, idx: list, rgba, radius_scale: 
             rec.send_columns(path, indexes=[rr.TimeColumn("time_to_impact", duration=_durations([hold]))],
                              columns=rr.Transform3D.columns(translation=tr[:1], mat3x3=R[:1]), **s)
     if face:
-        rp = body_path(base, "racket")
+        rp = body_path(base, racket, lay.bodies)
         rec.log(f"{rp}/face", rr.LineStrips3D([ring], colors=[rgba[:3]], radii=FACE_RADIUS), static=True, **s)
         rec.log(f"{rp}/strings", rr.Mesh3D(vertex_positions=verts, triangle_indices=tris,
                                            albedo_factor=[*rgba[:3], _STRINGS_ALPHA]), static=True, **s)
@@ -467,25 +589,26 @@ def _log_serve(rec, name: str, d: ServeRecordingData, face_half: RacketFace, lon
                                                    fill_mode="solid"),
             static=True, **s)
     hold = -longest if longest is not None and longest > d.T else None
-    _log_body(rec, f"{base}/body", d.chain, idx, (*rgb, 255), 1.0, face_half, face=True, hold=hold)
-    names = list(JOINT_POINTS)
+    lay = d.layout
+    _log_body(rec, f"{base}/body", d.chain, idx, (*rgb, 255), 1.0, face_half, face=True, hold=hold, layout=lay)
+    names = list(lay.point_joints)
     rec.log(f"{base}/joints", rr.Points3D.from_fields(
-        labels=[f"{k} ({JOINT_POINTS[k]})" for k in names], show_labels=False, radii=JOINT_RADIUS,
+        labels=[f"{k} ({lay.point_joints[k]})" for k in names], show_labels=False, radii=JOINT_RADIUS,
         colors=_mix(rgb, 0.5)), static=True, **s)
     pts = np.stack([p[k] for k in names], axis=1).reshape(-1, 3)
     rec.send_columns(f"{base}/joints", indexes=idx,
                      columns=rr.Points3D.columns(positions=pts).partition(np.full(n, len(names))), **s)
     rec.log(f"{base}/joint_axes", rr.Arrows3D.from_fields(
-        labels=[f"theta{j}" for j in range(1, N_JOINTS + 1)], show_labels=False, radii=ARROW_RADIUS * 0.6,
+        labels=list(lay.keys), show_labels=False, radii=ARROW_RADIUS * 0.6,
         colors=_mix(rgb, 0.6)), static=True, **s)
     origins = (np.asarray(d.chain.o_joint) + d.server_position).reshape(-1, 3)
     rec.send_columns(f"{base}/joint_axes", indexes=idx, columns=rr.Arrows3D.columns(
         origins=origins, vectors=JOINT_AXIS_LENGTH * np.asarray(d.chain.axis_W).reshape(-1, 3)).partition(
-        np.full(n, N_JOINTS)), **s)
+        np.full(n, lay.n_joints)), **s)
     if d.ghost_t is not None:
         gidx = _index(d.ghost_t, T)
         _log_body(rec, f"{base}/ghost", d.ghost_chain, gidx, (*rgb, _GHOST_ALPHA), GHOST_RADIUS_SCALE,
-                  face_half, face=False, hold=hold)
+                  face_half, face=False, hold=hold, layout=lay)
         rec.log(f"{base}/ghost", rr.Transform3D(translation=d.server_position), static=True, **s)
     head, nrm = p["head"], np.asarray(d.chain.n_rkt_W)
     rec.log(f"{base}/racket/path", rr.LineStrips3D([head], colors=[*rgb, 140], radii=HEAD_PATH_RADIUS), static=True, **s)
@@ -526,14 +649,17 @@ def _log_serve(rec, name: str, d: ServeRecordingData, face_half: RacketFace, lon
                          columns=rr.Scalars.columns(scalars=np.linalg.norm(d.ball_v, axis=1)), **s)
     deg = np.rad2deg(d.q)
     parts = {"total": d.tau, "inertial": d.tau_in, "gravity": d.tau_g}
-    for j in range(1, N_JOINTS + 1):
-        path = f"angles/theta{j}/{name}"
-        rec.log(path, rr.SeriesLines(colors=rgb, names=f"{name} theta{j} (deg)", widths=2.0), static=True, **s)
+    paper = lay.name == "paper12"
+    for j, key in enumerate(lay.keys, 1):
+        path = f"angles/{key}/{name}"
+        title = f"theta{j}" if paper else lay.labels[j - 1]
+        rec.log(path, rr.SeriesLines(colors=rgb, names=f"{name} {title} (deg)", widths=2.0), static=True, **s)
         rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=deg[:, j - 1]), **s)
         for part in TORQUE_PARTS:
             f, w = _PART_STYLE[part]
-            path = f"torques/theta{j}/{name}/{part}"
-            rec.log(path, rr.SeriesLines(colors=_mix(rgb, f), widths=w, names=f"{name} {part} tau{j} (N m)"),
+            path = f"torques/{key}/{name}/{part}"
+            torque = f"tau{j}" if paper else f"torque, {lay.labels[j - 1]}"
+            rec.log(path, rr.SeriesLines(colors=_mix(rgb, f), widths=w, names=f"{name} {part} {torque} (N m)"),
                     static=True, **s)
             rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=parts[part][:, j - 1]), **s)
 
@@ -596,6 +722,17 @@ def how_to_read(serves: list[str], data: dict) -> str:
     if ghost:
         r = data[ghost[0]].ghost_restarts
         seg = float(np.median(np.diff(r))) if r.size > 1 else None
+    lay = data[serves[0]].layout
+    if lay.name == "paper12":
+        bodies = ("- The body: five capsules (torso, clavicle, arm, hand, racket; the rigid bodies of Sec. 5), each an "
+                  "entity under its parent with its own transform (expand `world/<serve>/body` in the blueprint panel).")
+        axes = "- `joint_axes`: the twelve joint axes as arrows (hide them with the eye icon)."
+    else:
+        names = ", ".join(b.replace("_", " ") for b in lay.bodies)
+        bodies = (f"- The body: {len(lay.bodies)} capsules ({names}; the rigid bodies of the chain {lay.name}), "
+                  "each an entity under its parent with its own transform (expand `world/<serve>/body` in the "
+                  "blueprint panel).")
+        axes = f"- `joint_axes`: the {lay.n_joints} joint axes as arrows (hide them with the eye icon)."
     lines = [
         "# How to read this recording", "",
         f"Serves: {', '.join(f'{k} ({_COLOUR_NAMES[k]})' for k in serves)}. Court frame of the paper (Sec. 2-3): "
@@ -608,15 +745,14 @@ def how_to_read(serves: list[str], data: dict) -> str:
         "- **impact** and **bounce** markers (labelled points) appear at those times; the ball flies from "
         "impact to landing, its whole path shown from impact on.", "",
         "## 3-D views",
-        "- The body: five capsules (torso, clavicle, arm, hand, racket; the rigid bodies of Sec. 5), each an "
-        "entity under its parent with its own transform (expand `world/<serve>/body` in the blueprint panel).",
+        bodies,
         "- **Pelvis and legs (grey) are a stand-in, not modelled**: the chain starts at the hip, which stays "
         "fixed; they are drawn from the hip down to the ground below it so the body stands on the court.",
         "- The racket: shaft, face outline and translucent string bed; arrows: the face normal n (Eq. 9) and "
         "the head velocity v (Eq. 11). The thin line is the head's path.",
         "- The ball is drawn at its size; at contact one radius in front of the strings (the model puts the "
         "head centre at the impact point, Eq. 10, so the flight starts there).",
-        "- `joint_axes`: the twelve joint axes as arrows (hide them with the eye icon).",
+        axes,
     ]
     if ghost:
         lines.append(
@@ -673,19 +809,23 @@ def swing_center(d: ServeRecordingData) -> np.ndarray:
     return 0.5 * (pts.min(axis=0) + pts.max(axis=0))
 
 
-def joint_tab_name(j: int) -> str:
-    """Name of joint ``j``'s tab: ``"θ7 distal-arm flexion"``."""
-    return f"θ{j} {JOINT_LABELS[j - 1]}"
+def joint_tab_name(j: int, layout: ChainLayout | None = None) -> str:
+    """Name of joint ``j``'s tab: ``"θ7 distal-arm flexion"`` (the paper's chain), ``"q9 elbow
+    flexion"`` (another chain's ``layout``)."""
+    lay = layout or chain_layout()
+    return f"{lay.symbols[j - 1]} {lay.labels[j - 1]}"
 
 
-def _joint_tab(j: int, legend: bool = True) -> rrb.Vertical:
+def _joint_tab(j: int, legend: bool = True, layout: ChainLayout | None = None) -> rrb.Vertical:
     """Joint ``j``'s tab: the angle above the torque (the torque's legend of up to nine series
     hidden when ``legend`` is false: the names show on hover, the title says the styles)."""
+    lay = layout or chain_layout()
+    sym, key = lay.symbols[j - 1], lay.keys[j - 1]
     return rrb.Vertical(
-        rrb.TimeSeriesView(origin=f"angles/theta{j}", name=f"θ{j} angle (deg)"),
-        rrb.TimeSeriesView(origin=f"torques/theta{j}", name=f"θ{j} torque (N m): total thick, inertial, gravity thin",
+        rrb.TimeSeriesView(origin=f"angles/{key}", name=f"{sym} angle (deg)"),
+        rrb.TimeSeriesView(origin=f"torques/{key}", name=f"{sym} torque (N m): total thick, inertial, gravity thin",
                            plot_legend=rrb.PlotLegend(visible=legend)),
-        row_shares=[2, 3], name=joint_tab_name(j))
+        row_shares=[2, 3], name=joint_tab_name(j, lay))
 
 
 def _info_tabs() -> rrb.Tabs:
@@ -696,7 +836,7 @@ def _info_tabs() -> rrb.Tabs:
                     active_tab=1, name="documents")
 
 
-def build_blueprint(serves: list[str], centers: dict, bounce=None) -> rrb.Blueprint:
+def build_blueprint(serves: list[str], centers: dict, bounce=None, layout: ChainLayout | None = None) -> rrb.Blueprint:
     """The default layout saved in every recording (made to read at 1920x1080).
 
     One serve: its 3-D view on the left (court frame, the court in it); on the right the joint tabs
@@ -707,7 +847,11 @@ def build_blueprint(serves: list[str], centers: dict, bounce=None) -> rrb.Bluepr
     the joint axes hidden, one click shows them). The viewer's own side panels start collapsed; the
     time panel shows ``time_to_impact`` with a selection from 5 ms before impact to the last bounce
     (``bounce``, s after impact, or 50 ms): Rerun 0.41's blueprint has no time-cursor position.
+    ``layout``: the chain's names and joint groups (:func:`chain_layout`; default the paper's, whose
+    groups are the arm joints and the others; another chain's are its proximal and distal bodies'
+    joints).
     """
+    lay = layout or chain_layout()
     if len(serves) == 1:  # the same layout for every single-serve file (they share an application id)
         views = [_spatial_view("serve (court frame, m)", ["+ /world/**"], centers[serves[0]])]
     else:
@@ -715,9 +859,9 @@ def build_blueprint(serves: list[str], centers: dict, bounce=None) -> rrb.Bluepr
         views = [_spatial_view(f"{s} serve (court frame, m)", ["+ /world/court/**", f"+ /world/{s}/**"],
                                centers[s], hide) for s in serves]
     legend = len(serves) == 1
-    arm = rrb.Tabs(*[_joint_tab(j, legend) for j in ARM_JOINTS], active_tab=ARM_JOINTS.index(7), name="arm joints")
-    others = rrb.Tabs(*[_joint_tab(j, legend) for j in range(1, N_JOINTS + 1) if j not in ARM_JOINTS],
-                      name="trunk, shoulder and grip joints")
+    (g1, j1, a1), (g2, j2, _) = lay.groups
+    arm = rrb.Tabs(*[_joint_tab(j, legend, lay) for j in j1], active_tab=j1.index(a1), name=g1)
+    others = rrb.Tabs(*[_joint_tab(j, legend, lay) for j in j2], name=g2)
     speeds = rrb.TimeSeriesView(origin="speeds", name="speeds (m/s): racket head, ball")
     if len(views) == 1:
         root = rrb.Horizontal(
@@ -770,6 +914,14 @@ def _strict():
         rr.set_strict_mode(old)
 
 
+def _layout_of(serves: dict) -> ChainLayout:
+    """The chain layout all ``serves`` share (one file shows one chain), or :class:`InputError`."""
+    chains = {k: v.layout.name for k, v in serves.items()}
+    if len(set(chains.values())) != 1:
+        raise InputError(f"the serves of one recording must share a chain, got {chains}")
+    return next(iter(serves.values())).layout
+
+
 def recording_bytes(name: str, serves: dict, mode: str, static_args: tuple, face_half, court) -> bytes:
     """The complete ``.rrd`` of ``serves`` as bytes, encoded in memory (``memory_recording``).
 
@@ -782,7 +934,7 @@ def recording_bytes(name: str, serves: dict, mode: str, static_args: tuple, face
         with _strict():
             mem = rec.memory_recording()
             rec.send_blueprint(build_blueprint(list(serves), {k: swing_center(v) for k, v in serves.items()},
-                                               max(bounces) if bounces else None),
+                                               max(bounces) if bounces else None, _layout_of(serves)),
                                make_active=False, make_default=True)
             rec.send_recording_name(f"servelib {name} ({mode} mode)")
             _log_static(rec, list(serves), mode, *static_args, court, serves)
@@ -845,6 +997,7 @@ def _check_inputs(serves, mode, table1_md, params, provenance, court):
     bad = [k for k, v in serves.items() if not isinstance(v, ServeRecordingData)]
     if bad:
         raise InputError(f"serves[{bad[0]!r}] must be a ServeRecordingData")
+    _layout_of(serves)
     if not isinstance(table1_md, str) or not isinstance(params, dict) or not isinstance(provenance, dict):
         raise InputError("table1_md must be a str, params and provenance dicts; got "
                          f"{type(table1_md).__name__}, {type(params).__name__}, {type(provenance).__name__}")

@@ -1,13 +1,16 @@
-"""Stick-figure drawings of the 12-DOF chain of Sec. 2 (floor 5, artifacts).
+"""Stick-figure drawings of a chain (Sec. 2's 12-DOF chain or any of data/chains) (floor 5, artifacts).
 
 * :func:`draw_chain` draws one sample of a :class:`~servelib.kinematics.ChainState` on a 3-D
-  matplotlib axis: hip - sternal notch - shoulder - wrist - grip - racket head, the racket face as
-  an ellipse at the head centre in the plane normal to ``n_rkt``, optional joint labels and
-  arrows at the racket head. Other figure modules (the swing kinograms) call it.
+  matplotlib axis: every body's frame origin in chain order (paper12: hip - sternal notch -
+  shoulder - wrist - grip; arm14 with the elbow between shoulder and wrist) - racket head, the
+  racket face as an ellipse at the head centre in the plane normal to ``n_rkt``, optional arrows
+  at the racket head. Other figure modules (the swing kinograms) call it.
+* :func:`joints_by_body` groups a chain's joints under the body each moves last (the figures'
+  and recordings' grouping).
 * :func:`set_equal_3d` gives a 3-D axis equal scales on x, y and z.
 * :func:`body_figure1` / :func:`make_body_figure1` make the paper's Figure 1 (label
   ``BodyFigure1``, its image is missing from the paper): the model at the caption's angles with
-  the world axes and each joint's axis labelled theta_1..theta_12.
+  the world axes and each joint's axis labelled theta_1..theta_12 (q_1..q_n on another chain).
 
 Frames: the body frame of Sec. 2 (origin on the ground below the hip, x toward the dominant side,
 y toward the net, z up), metres. Angles in the figure text are degrees, as in the paper's caption.
@@ -28,7 +31,8 @@ from servelib.figures.style import SERVE_COLORS, SERVES, figure, save_figure
 from servelib.kinematics import N_JOINTS, ChainModel, ChainState, forward_kinematics
 from servelib.params import load
 
-#: The stick figure's polyline, root to tip (keys of :meth:`ChainState.points`).
+#: The stick figure's polyline of the paper's chain, root to tip (keys of :meth:`ChainState.points`);
+#: :func:`stick_points` gives any chain's (every body's origin, in chain order).
 STICK = ("hip", "sternum", "shoulder", "wrist", "grip")
 #: Length (m) of the joint-axis ticks of Figure 1.
 AXIS_TICK = 0.10
@@ -58,6 +62,26 @@ def sample(state: ChainState, index=()) -> ChainState:
         raise InputError(f"index must address all {len(batch)} batch axes of the state {batch}, got {index!r}")
     return ChainState(**{k: getattr(state, k)[idx] for k in state.__dataclass_fields__ if k != "point_names"},
                       point_names=state.point_names)
+
+
+def stick_points(state: ChainState) -> tuple:
+    """Names of the stick figure's polyline of ``state``'s chain, root to tip: each body's frame
+    origin (:attr:`ChainModel.points`: ``paper12`` hip, sternum, shoulder, wrist, grip; ``arm14``
+    with the elbow). The racket from the grip to the head is drawn separately."""
+    return tuple(state.point_names)
+
+
+def joints_by_body(model: ChainModel) -> dict:
+    """``{body: joint numbers}``: the joints between a body's parent frame and its own, root to tip
+    (chain order), the joints that a figure or recording groups under the body they move last.
+
+    ``paper12``: torso (3, 2, 1), clavicle (5, 4), arm (6, 7, 8), hand (10, 9), racket (11, 12)."""
+    out, start = {}, 0
+    for b in model.bodies:
+        end = model.chain_index(model.body_frame_joint[b]) + 1
+        out[b] = tuple(model.chain_order[start:end])
+        start = end
+    return out
 
 
 def set_equal_3d(ax, points, pad: float = 0.1, *, cube: bool = True, zoom: float = 1.0,
@@ -129,7 +153,7 @@ def draw_chain(ax, state: ChainState, *, color="k", arrows=None, alpha: float = 
     s = sample(state, index) if state.q.ndim > 1 else state
     face = face or RacketFace.from_data()
     p = s.points()
-    P = np.array([p[k] for k in STICK])
+    P = np.array([p[k] for k in stick_points(s)])
     out = {"arrows": [], "labels": []}
     if ground:
         ax.plot(*np.array([[p["hip"][0], p["hip"][1], 0.0], p["hip"]]).T, ":", color=color,
@@ -268,14 +292,26 @@ def place_labels(ax, labels, polylines, *, fontsize: float, color="0.15") -> lis
     return out
 
 
+def _joint_symbol(model: ChainModel, number: int) -> str:
+    """The joint's symbol in figure text: the paper's ``theta_i`` on ``paper12``, ``q_i`` otherwise."""
+    return rf"$\theta_{{{number}}}$" if model.name == "paper12" else rf"$q_{{{number}}}$"
+
+
 def body_figure1(model: ChainModel, q_deg=None):
     """The model at the Figure-1 angles (degrees; default the caption's, ``data/paper.toml``
-    ``figure1.q``) with the world axes, the face normal and each joint's axis drawn through its
-    origin and labelled theta_1..theta_12 (:func:`place_labels`: no two labels overprint, each
-    joined to the end of its axis). Returns ``(fig, ax, state)``."""
+    ``figure1.q``, for the paper's chain; another chain needs ``q_deg``) with the world axes, the
+    face normal and each joint's axis drawn through its origin and labelled theta_1..theta_12 (q_1..
+    q_n on another chain; :func:`place_labels`: no two labels overprint, each joined to the end of
+    its axis). Returns ``(fig, ax, state)``."""
+    nj = model.n_joints
     if q_deg is None:
+        if model.name != "paper12":
+            raise InputError(f"q_deg (deg, ({nj},)) is required for the chain {model.name!r}: the "
+                             "paper's Figure-1 angles are those of paper12")
         q_deg = load("paper").array("figure1.q", "deg", (N_JOINTS,))
     q_deg = np.asarray(q_deg, dtype=float)
+    if q_deg.shape != (nj,):
+        raise InputError(f"q_deg must have shape ({nj},) (deg, chain {model.name!r}), got {q_deg.shape}")
     s = forward_kinematics(model, np.deg2rad(q_deg))
     face = RacketFace.from_data()
     # the constrained layout does not see the labels of 3-D axes: place the axes by hand
@@ -284,7 +320,7 @@ def body_figure1(model: ChainModel, q_deg=None):
     normal = 0.4 * s.n_rkt_W
     draw_chain(ax, s, color="0.1", face=face, arrow_labels=False, arrows={"n": (normal, "#9467bd")})
     ticks = []
-    for i in range(N_JOINTS):
+    for i in range(nj):
         o, a = s.o_joint[i], s.axis_W[i]
         ticks.append(np.array([o - AXIS_TICK * a, o + AXIS_TICK * a]))
         ax.plot(*ticks[-1].T, "-", color="0.45", lw=0.8)
@@ -303,14 +339,17 @@ def body_figure1(model: ChainModel, q_deg=None):
         axis.set_major_locator(MaxNLocator(n))
     ax.view_init(elev=12, azim=-35)
     values = [f"{v:g}" for v in q_deg]
-    fig.suptitle(r"joint angles $\theta_1 \ldots \theta_{12}$ (deg):" f"\n({', '.join(values[:6])},\n"
-                 f"{', '.join(values[6:])})", fontsize=6.5, y=0.99, va="top")
-    lines = [np.array([p[k] for k in STICK]), np.array([p["grip"], s.r_head_W]), face_outline(s, face),
+    half = (nj + 1) // 2
+    title = (r"joint angles $\theta_1 \ldots \theta_{12}$ (deg):" if model.name == "paper12"
+             else rf"joint angles $q_1 \ldots q_{{{nj}}}$ (deg):")
+    fig.suptitle(title + f"\n({', '.join(values[:half])},\n"
+                 f"{', '.join(values[half:])})", fontsize=6.5, y=0.99, va="top")
+    lines = [np.array([p[k] for k in stick_points(s)]), np.array([p["grip"], s.r_head_W]), face_outline(s, face),
              np.array([s.r_head_W, s.r_head_W + normal]), *ticks,
              *[np.array([np.zeros(3), e]) for e in world], np.array([[0.0, 0.0, 0.0], p["hip"]])]
-    labels = [(rf"$\theta_{{{i + 1}}}$", [(s.o_joint[i], s.o_joint[i] + AXIS_TICK * s.axis_W[i]),
-                                          (s.o_joint[i], s.o_joint[i] - AXIS_TICK * s.axis_W[i])])
-              for i in range(N_JOINTS)]
+    labels = [(_joint_symbol(model, i + 1), [(s.o_joint[i], s.o_joint[i] + AXIS_TICK * s.axis_W[i]),
+                                             (s.o_joint[i], s.o_joint[i] - AXIS_TICK * s.axis_W[i])])
+              for i in range(nj)]
     labels += [(name, [(np.zeros(3), e)]) for name, e in zip("xyz", world)]
     labels.append((r"$\hat n_{rkt}$", [(s.r_head_W, s.r_head_W + normal)]))
     place_labels(ax, labels, lines, fontsize=6.5)

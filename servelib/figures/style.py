@@ -8,6 +8,7 @@ What this module fixes, so that every figure module looks and saves the same way
   dotted, theta_9 thick solid, theta_10 thick dashed); :data:`TORQUE_LINESTYLES` for the total /
   inertial / gravitational torque components of Sec. 5.3.
 * :func:`apply_style` / :func:`style_context` / :func:`figure` - the rcParams (fonts, sizes, grid).
+* :func:`joint_grid` - one panel per joint, one row per body (the joint figures of any chain).
 * :func:`save_figure` - vector PDF + PNG under the paper's label, with byte-for-byte deterministic
   output (no timestamps), the provenance in the file metadata, and atomic writes.
 * :func:`provenance` (from :mod:`servelib.provenance`) - digest of the code and data, package
@@ -146,6 +147,55 @@ def legends_above(fig: Figure, ax, *rows) -> list:
     legends.append(ax.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 1.0),
                              ncols=len(handles), **kw))
     return legends
+
+
+#: Height (inches) of one body's row of :func:`joint_grid` (one panel per joint).
+JOINT_ROW_HEIGHT = 1.25
+
+
+def joint_grid(groups: dict, titles: dict, *, ylabel: str, xlabel: str):
+    """One panel per joint, one row per body: the layout of the joint-angle and joint-torque figures
+    of a chain other than the paper's.
+
+    Parameters
+    ----------
+    groups : dict
+        ``{body: joint numbers}``, root to tip (:func:`servelib.figures.body.joints_by_body`).
+    titles : dict
+        ``{joint number: panel title}`` (the chain's joint labels).
+    ylabel, xlabel : str
+        Axis labels with their units in parentheses; the first panel of a row names its body above
+        ``ylabel``, the bottom row carries ``xlabel``.
+
+    Returns
+    -------
+    fig : matplotlib.figure.Figure
+    panels : dict
+        ``{joint number: Axes}``; the grid's unused cells are switched off. The x axes are shared.
+    """
+    if not groups or any(len(j) == 0 for j in groups.values()):
+        raise InputError(f"groups must map each body to at least one joint number, got {groups!r}")
+    nrows, ncols = len(groups), max(len(j) for j in groups.values())
+    w = WIDTHS["double"]
+    fig, axes = figure(nrows, ncols, width="double", aspect=(JOINT_ROW_HEIGHT * nrows + 0.4) / w, sharex=True,
+                       squeeze=False)
+    panels = {}
+    for r, (body, joints) in enumerate(groups.items()):
+        for c in range(ncols):
+            ax = axes[r, c]
+            if c >= len(joints):
+                ax.set_axis_off()
+                continue
+            j = joints[c]
+            panels[j] = ax
+            ax.set_title(titles[j], fontsize=STYLE["axes.labelsize"], pad=3)
+            ax.set_ylabel(f"{body.replace('_', ' ')}\n{ylabel}" if c == 0 else ylabel)
+    for c in range(ncols):  # the x tick labels of each column's lowest panel, and the x label
+        used = [r for r, joints in enumerate(groups.values()) if c < len(joints)]
+        ax = axes[used[-1], c]
+        ax.xaxis.set_tick_params(labelbottom=True)
+        ax.set_xlabel(xlabel)
+    return fig, panels
 
 
 def _atomic_savefig(fig: Figure, path: Path, fmt: str, **kw) -> None:

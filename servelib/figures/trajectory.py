@@ -3,6 +3,9 @@
 * :func:`angle7to10` - Fig. ``Angle7To10``: theta_7..theta_10 (degrees) against ``s = t/T`` for the
   three serves (flat red, slice green, kick blue; theta_7 thin solid, theta_8 thin dotted, theta_9
   thick solid, theta_10 thick dashed, as the caption says).
+* :func:`joint_angles` - Fig. ``jointAngles`` of any chain: every joint angle, one panel per joint
+  (titled with the chain's joint label), one row per body; :func:`angle_figure` picks it or
+  Angle7To10 by the chain.
 * :func:`serve3d` - Figs. ``flatServe3D``, ``sliceServe3D``, ``kickServe3D``: the chain at several
   ``s`` from preparation to impact, one panel each, same view and equal axis scales, with the
   racket-face normal ``n`` and the racket-head velocity ``v`` at the head and the court direction
@@ -21,10 +24,11 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
 from servelib.errors import InputError
-from servelib.figures.body import RacketFace, draw_chain, face_outline, sample, set_equal_3d
+from servelib.figures.body import RacketFace, draw_chain, face_outline, joints_by_body, sample, set_equal_3d
 from servelib.provenance import provenance
-from servelib.figures.style import ANGLE_LINESTYLES, SERVE_COLORS, SERVES, STYLE, figure, legends_above, save_figure
-from servelib.kinematics import N_JOINTS
+from servelib.figures.style import (ANGLE_LINESTYLES, SERVE_COLORS, SERVES, STYLE, figure, joint_grid, legends_above,
+                                    save_figure)
+from servelib.kinematics import N_JOINTS, ChainModel
 
 #: Plot length (m) of the unit racket-normal arrow, and of the largest velocity arrow of a figure.
 NORMAL_ARROW = 0.35
@@ -60,6 +64,43 @@ def angle7to10(samples: dict):
     ax.set_ylabel("joint angle (deg)")
     ax.set_xlim(0, 1)
     return fig, ax
+
+
+def _check_model(model) -> None:
+    if not isinstance(model, ChainModel):
+        raise InputError(f"model must be a ChainModel, got {type(model).__name__}")
+
+
+def joint_angles(samples: dict, model: ChainModel):
+    """Fig. ``jointAngles``: every joint angle of ``model`` (degrees) against ``s = t/T``, one panel
+    per joint titled with its label (:attr:`ChainModel.labels`), one row per body
+    (:func:`~servelib.figures.body.joints_by_body`), the serves in their colours.
+
+    ``samples``: ``{serve: (s (n,), q (n, model.n_joints) rad)}``. The paper's chain has its own
+    figure of the arm joints, :func:`angle7to10`. Returns ``(fig, panels)``, ``panels``
+    ``{joint number: Axes}``.
+    """
+    _check_model(model)
+    nj = model.n_joints
+    serves = [k for k in SERVES if k in samples]
+    if not serves:
+        raise InputError(f"samples must hold at least one of {SERVES}, got {list(samples)}")
+    fig, panels = joint_grid(joints_by_body(model), dict(zip(range(1, nj + 1), model.labels)),
+                             ylabel="angle (deg)", xlabel=r"$s = t/T$ (1)")
+    for serve in serves:
+        s, q = samples[serve]
+        q = np.asarray(q)
+        if q.ndim != 2 or q.shape[1] != nj or len(s) != q.shape[0]:
+            raise InputError(f"samples[{serve!r}] must be (s (n,), q (n, {nj}) rad) for the chain "
+                             f"{model.name!r}, got {np.shape(s)}, {q.shape}")
+        for j, ax in panels.items():
+            ax.plot(s, np.rad2deg(q[:, j - 1]), color=SERVE_COLORS[serve], lw=1.2)
+    for ax in panels.values():
+        ax.set_xlim(0, 1)
+    fig.legend([Line2D([], [], color=SERVE_COLORS[k], lw=1.4) for k in serves], serves, loc="outside upper center",
+               ncols=len(serves), fontsize=STYLE["legend.fontsize"], frameon=False, handlelength=2.2,
+               columnspacing=1.2, borderpad=0.2)
+    return fig, panels
 
 
 def serve3d(snaps, serve: str, *, v_scale: float | None = None, ncols: int = 3, path=None):
@@ -173,15 +214,32 @@ def tsweep(sweeps: dict, chosen: dict | None = None, interval: tuple | None = No
     return fig, axes
 
 
-def trajectory_figures(samples: dict, snaps: dict, sweeps: dict, chosen: dict, interval: tuple, *,
-                       paths: dict | None = None) -> dict:
-    """``{label: Figure}`` of Angle7To10, flat/slice/kickServe3D and TSweep, drawn, not saved.
+def angle_figure(samples: dict, model: ChainModel | None = None) -> tuple:
+    """``(label, Figure)`` of the joint angles of ``model``'s chain: the paper's ``Angle7To10``
+    (:func:`angle7to10`) for ``paper12`` (or ``model=None`` with twelve joints), ``jointAngles``
+    (:func:`joint_angles`) for any other chain."""
+    if model is None:
+        nj = {np.shape(q)[-1] for _, q in samples.values()}
+        if nj != {N_JOINTS}:
+            raise InputError(f"samples have {sorted(nj)} joints; pass the chain's model= for a chain other "
+                             f"than the paper's {N_JOINTS} joints")
+    elif model.name != "paper12":
+        return "jointAngles", joint_angles(samples, model)[0]
+    return "Angle7To10", angle7to10(samples)[0]
 
-    ``samples``: for :func:`angle7to10`; ``snaps``: ``{serve: Snapshots}`` (the kinograms share one
-    velocity-arrow scale, :data:`VELOCITY_ARROW` for the fastest head of all serves); ``sweeps``,
-    ``chosen``, ``interval``: for :func:`tsweep`; ``paths``: ``{serve: head path (n, 3) m}``.
+
+def trajectory_figures(samples: dict, snaps: dict, sweeps: dict, chosen: dict, interval: tuple, *,
+                       paths: dict | None = None, model: ChainModel | None = None) -> dict:
+    """``{label: Figure}`` of Angle7To10 (``jointAngles`` on a chain other than the paper's, see
+    :func:`angle_figure`), flat/slice/kickServe3D and TSweep, drawn, not saved.
+
+    ``samples``: for :func:`angle7to10` / :func:`joint_angles`; ``snaps``: ``{serve: Snapshots}``
+    (the kinograms share one velocity-arrow scale, :data:`VELOCITY_ARROW` for the fastest head of all
+    serves); ``sweeps``, ``chosen``, ``interval``: for :func:`tsweep`; ``paths``: ``{serve: head
+    path (n, 3) m}``; ``model``: the chain the samples are of (default the paper's).
     """
-    figs = {"Angle7To10": angle7to10(samples)[0]}
+    label, fig = angle_figure(samples, model)
+    figs = {label: fig}
     vmax = max(float(np.max(np.linalg.norm(s.v_head, axis=-1))) for s in snaps.values())
     for serve, sn in snaps.items():
         figs[LABELS_3D[serve]] = serve3d(sn, serve, v_scale=VELOCITY_ARROW / vmax,
@@ -191,13 +249,14 @@ def trajectory_figures(samples: dict, snaps: dict, sweeps: dict, chosen: dict, i
 
 
 def make_trajectory_figures(out_dir, samples: dict, snaps: dict, sweeps: dict, chosen: dict,
-                            interval: tuple, *, paths: dict | None = None, mode: str = "paper") -> list:
+                            interval: tuple, *, paths: dict | None = None, mode: str = "paper",
+                            model: ChainModel | None = None) -> list:
     """Write Angle7To10, flat/slice/kickServe3D and TSweep (PDF + PNG) into ``out_dir``.
 
     Arguments as for :func:`trajectory_figures`. Returns the written paths.
     """
     prov = provenance()
     written = []
-    for label, fig in trajectory_figures(samples, snaps, sweeps, chosen, interval, paths=paths).items():
+    for label, fig in trajectory_figures(samples, snaps, sweeps, chosen, interval, paths=paths, model=model).items():
         written += save_figure(fig, out_dir, label, mode=mode, provenance=prov)
     return written
