@@ -1,7 +1,9 @@
 """Layout of every figure ``servelib reproduce`` writes, in both modes, checked on the renderer.
 
 The figures are built from one :func:`servelib.pipeline.run` per mode (module-scoped fixture), the
-way :mod:`servelib.artifacts` builds them, and drawn once with the Agg renderer. Then, in display
+way :mod:`servelib.artifacts` builds them, and drawn once with the Agg renderer; so are the figures
+``servelib serve`` writes for the arm14 chain (tests/arm14_swing.py: ``jointAngles``, the kinograms,
+``jointTorques``). Then, in display
 coordinates (pixels):
 
 * no legend box covers a data point or segment of a line, a line collection (3-D quivers) or any
@@ -139,6 +141,8 @@ def draw_and_record(fig) -> Drawn:
 
 LABELS = ("BodyFigure1", "impactPostures", "ballFlight", "Angle7To10", "flatServe3D", "sliceServe3D",
           "kickServe3D", "TSweep", "torque7", "torque8", "torque9", "torque10")
+#: The figures of an arm14 serve design (two serves of the test swing).
+ARM14_LABELS = ("jointAngles", "flatServe3D", "kickServe3D", "jointTorques")
 
 
 _RUNS: dict = {}
@@ -150,10 +154,16 @@ def _run(mode):
     return _RUNS[mode]
 
 
-@pytest.fixture(scope="module", params=pipeline.MODES)
+@pytest.fixture(scope="module", params=[*pipeline.MODES, "arm14"])
 def figures(request):
-    figs = build_figures(_run(request.param))
-    assert set(figs) == set(LABELS)
+    if request.param == "arm14":
+        import arm14_swing
+
+        figs = arm14_swing.figures()
+        assert set(figs) == set(ARM14_LABELS)
+    else:
+        figs = build_figures(_run(request.param))
+        assert set(figs) == set(LABELS)
     return request.param, {label: draw_and_record(f) for label, f in figs.items()}
 
 

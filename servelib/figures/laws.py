@@ -10,7 +10,8 @@ Both read the ``results.json`` object (``serves.<serve>.laws.<law>``, written by
   multiple of Fleisig et al. 2003's mean for that motion (band dashed).
 * :func:`kinematic_sequence_figure`: the coaches' kinematic-sequence plot, one panel per law (rows)
   and serve (columns): each segment's angular speed |omega| (deg/s) against the time to impact
-  (ms, impact at 0), its peak marked with a dot.
+  (ms, impact at 0), its peak marked with a dot; the segments are those of the results
+  (``segment_speed``), so another chain's bodies are drawn too.
 """
 
 from __future__ import annotations
@@ -27,6 +28,20 @@ SEGMENT_COLORS = {"torso": "#4c4c4c", "arm": "#1f77b4", "hand": "#ff7f0e", "rack
 #: Line styles: the hand dashed, drawn after the racket (with the grip frozen, theta11 and theta12 of
 #: the paper fixed, hand and racket are one rigid body and their curves coincide).
 SEGMENT_STYLES = {"torso": "-", "arm": "-", "hand": (0, (2, 2)), "racket": "-"}
+#: Drawing order of the paper chain's segments (the hand after the racket, see above).
+PAPER_SEGMENTS = ("torso", "arm", "racket", "hand")
+#: Colours of the segments of another chain (``segment_speed`` keys not in SEGMENT_COLORS), in order.
+OTHER_COLORS = ("#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
+
+
+def _segments(results: dict, serves, names) -> tuple:
+    """The segments of the kinematic sequence (the ``segment_speed`` keys; the paper chain's in
+    :data:`PAPER_SEGMENTS` order) with their colours and line styles."""
+    keys = list(results["serves"][serves[0]]["laws"][names[0]]["segment_speed"])
+    segs = list(PAPER_SEGMENTS) if set(keys) == set(PAPER_SEGMENTS) else keys
+    extra = iter(OTHER_COLORS * (1 + len(segs) // len(OTHER_COLORS)))
+    colors = {b: SEGMENT_COLORS[b] if b in SEGMENT_COLORS else next(extra) for b in segs}
+    return segs, colors, {b: SEGMENT_STYLES.get(b, "-") for b in segs}
 
 
 def _laws_of(results: dict) -> tuple[list, list]:
@@ -68,7 +83,7 @@ def law_comparison_figure(results: dict, goals: dict):
 def kinematic_sequence_figure(results: dict):
     """The ``kinematicSequence`` figure (module docstring). Returns ``(fig, axes)``, axes (laws, serves)."""
     serves, names = _laws_of(results)
-    segs = ["torso", "arm", "racket", "hand"]
+    segs, colors, styles = _segments(results, serves, names)
     fig, axes = figure(len(names), len(serves), width="double", aspect=0.25 * len(names), sharex=True,
                        sharey=True, squeeze=False)
     for i, n in enumerate(names):
@@ -77,17 +92,17 @@ def kinematic_sequence_figure(results: dict):
             t = np.asarray(L["t"], dtype=float)
             for b in segs:
                 w = np.rad2deg(np.asarray(L["segment_speed"][b], dtype=float))
-                ax.plot(1e3 * (t - L["T"]), w, color=SEGMENT_COLORS[b], lw=1.0, ls=SEGMENT_STYLES[b])
+                ax.plot(1e3 * (t - L["T"]), w, color=colors[b], lw=1.0, ls=styles[b])
                 tp = L["sequence_time"][b]
                 ax.plot([1e3 * (tp - L["T"])], [np.rad2deg(L["sequence_peak_speed"][b])], "o", ms=3.5,
-                        color=SEGMENT_COLORS[b])
+                        color=colors[b])
             if i == 0:
                 ax.text(0.03, 0.95, s, transform=ax.transAxes, va="top", fontsize="small")
             if k == 0:
                 ax.set_ylabel(f"{n}\n" + r"$|\omega|$ (deg/s)")
             if i == len(names) - 1:
                 ax.set_xlabel("time to impact (ms)")
-    h = [Line2D([], [], color=SEGMENT_COLORS[b], ls=SEGMENT_STYLES[b], marker="o", ms=3.5) for b in segs]
+    h = [Line2D([], [], color=colors[b], ls=styles[b], marker="o", ms=3.5) for b in segs]
     legends_above(fig, axes[0, len(serves) // 2], (h, segs + []))
     return fig, axes
 
