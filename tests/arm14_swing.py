@@ -2,11 +2,10 @@
 
 Two postures of the anatomical chain (data/chains/arm14.toml) joined by a minimum-jerk
 interpolation, q(s) = q0 + (q1 - q0)(10 s^3 - 15 s^4 + 6 s^5) (Flash & Hogan 1985, J. Neurosci.
-5(7):1688-1703), with its exact rates; torques from servelib.dynamics.inverse_dynamics on six
-uniform rods (each body a rod from its frame origin to the next chain point, the racket's to the
-head), a stand-in for the de Leva lumping of the arm14 bodies. The ball flight is a vacuum
-parabola from the head at impact. Only the views are tested with these: the numbers need to be
-a real chain's, not a real serve's.
+5(7):1688-1703), with its exact rates; torques from servelib.dynamics.inverse_dynamics on the
+chain's bodies (BodyParams.from_data: de Leva's segments). The ball flight is a vacuum parabola
+from the head at impact; the ghost (forward-dynamics replay) is the swing with a drift. Only the
+views are tested with these: the numbers need to be a real chain's, not a real serve's.
 """
 
 from __future__ import annotations
@@ -22,32 +21,10 @@ MODEL = ChainModel.from_data(chain="arm14")
 #: impact (arm overhead, elbow nearly straight, forearm pronated), deg, joint order of arm14.
 Q0_DEG = np.array([-40, 15, -10, -10, 10, 0, 90, -60, 100, 0, -30, 0, 50, 30], dtype=float)
 Q1_DEG = np.array([20, -10, 20, 10, 15, 30, 160, 20, 10, 60, 10, 10, 50, 30], dtype=float)
-#: Test rods: masses (kg) and radius (m) of the uniform rods (a stand-in body model, see above).
-ROD_MASSES = {"torso": 35.0, "clavicle": 2.0, "upper_arm": 2.2, "forearm": 1.3, "hand": 0.5, "racket": 0.3}
-ROD_RADIUS = 0.03
 G = 9.81          # m/s^2, the test gravity and flight
 T_SWING = 0.3     # s
 N_SAMPLES = 61
 BALL_RADIUS = 0.0335  # m
-
-
-def rods(model: ChainModel = MODEL) -> dynamics.BodyParams:
-    """Uniform rods along each body's segment at the zero posture: centre of mass at the middle,
-    inertia m L^2 / 12 across the rod and m r^2 / 2 along it (about the centre of mass)."""
-    st = forward_kinematics(model, np.zeros(model.n_joints))
-    p = st.points()
-    ends = (*model.points[1:], "head")
-    m, c, inertia = [], [], []
-    for k, b in enumerate(model.bodies):
-        d = st.R_body[k].T @ (p[ends[k]] - st.o_body[k])
-        L = float(np.linalg.norm(d))
-        u = d / L
-        mk = ROD_MASSES[b]
-        inertia.append(mk * L ** 2 / 12 * (np.eye(3) - np.outer(u, u)) + mk * ROD_RADIUS ** 2 / 2 * np.outer(u, u))
-        m.append(mk)
-        c.append(d / 2)
-    return dynamics.BodyParams(masses=np.array(m), com_local=np.array(c), inertia_local=np.array(inertia),
-                               g=np.array([0.0, 0.0, -G]), subject="uniform test rods")
 
 
 def min_jerk(t, T: float, q0, q1):
@@ -66,7 +43,7 @@ def swing(scale: float = 1.0):
     q1 = q0 + scale * (np.deg2rad(Q1_DEG) - q0)
     t = np.linspace(0.0, T_SWING, N_SAMPLES)
     q, qd, qdd = min_jerk(t, T_SWING, q0, q1)
-    return t, t / T_SWING, q, qd, dynamics.inverse_dynamics(MODEL, rods(), q, qd, qdd)
+    return t, t / T_SWING, q, qd, dynamics.inverse_dynamics(MODEL, dynamics.BodyParams.from_data(MODEL), q, qd, qdd)
 
 
 def snapshots(s_snap, scale: float = 1.0) -> trajectory.Snapshots:
@@ -79,9 +56,10 @@ def snapshots(s_snap, scale: float = 1.0) -> trajectory.Snapshots:
     return trajectory.Snapshots(s_snap, q, st, np.einsum("kij,kj->ki", head_jacobian(MODEL, st), qd))
 
 
-def recording_data(scale: float = 1.0, launch=(0.0, 30.0, -3.0)) -> ServeRecordingData:
+def recording_data(scale: float = 1.0, launch=(0.0, 30.0, -3.0), ghost: bool = False) -> ServeRecordingData:
     """The swing as :class:`~servelib.recording.ServeRecordingData` of the arm14 model, with a
-    vacuum flight from the head at impact (launch velocity ``launch`` m/s, court frame)."""
+    vacuum flight from the head at impact (launch velocity ``launch`` m/s, court frame) and, with
+    ``ghost``, a replay: the swing at 2 ms steps drifting 1e-3 rad/s from restarts every 30 ms."""
     t, _, q, qd, tau = swing(scale)
     st = forward_kinematics(MODEL, q)
     v = np.einsum("nij,nj->ni", head_jacobian(MODEL, st), qd)
@@ -95,7 +73,18 @@ def recording_data(scale: float = 1.0, launch=(0.0, 30.0, -3.0)) -> ServeRecordi
     return ServeRecordingData(t=t, q=q, tau=tau.tau, tau_in=tau.tau_in, tau_g=tau.tau_g, chain=st,
                               racket_velocity=v, ball_t=bt, ball_r=br, server_position=MODEL.server_position_C,
                               ball_v=vb - G * np.outer(bt, [0, 0, 1]), ball_radius=BALL_RADIUS, bounce_time=tb,
-                              bounce_point=bp, model=MODEL)
+                              bounce_point=bp, model=MODEL, **(_ghost(scale) if ghost else {}))
+
+
+def _ghost(scale: float) -> dict:
+    q0 = np.deg2rad(Q0_DEG)
+    q1 = q0 + scale * (np.deg2rad(Q1_DEG) - q0)
+    gt = np.linspace(0.0, T_SWING, 151)
+    restarts = np.arange(0.0, T_SWING - 1e-9, 0.03)
+    last = restarts[np.searchsorted(restarts, gt, side="right") - 1]
+    gq = min_jerk(gt, T_SWING, q0, q1)[0] + 1e-3 * (gt - last)[:, None]
+    return dict(ghost_t=gt, ghost_q=gq, ghost_chain=forward_kinematics(MODEL, gq), ghost_restarts=restarts,
+                ghost_q_error=1e-3 * 0.03)
 
 
 def figures(serves=("flat", "kick")) -> dict:

@@ -165,7 +165,7 @@ def test_joints_by_body_against_the_support_masks():
 
 @pytest.fixture(scope="module")
 def rrd(tmp_path_factory):
-    data = {"flat": A.recording_data(1.0), "kick": A.recording_data(0.85, launch=(1.0, 25.0, 1.0))}
+    data = {"flat": A.recording_data(1.0, ghost=True), "kick": A.recording_data(0.85, launch=(1.0, 25.0, 1.0))}
     files = recording.write_recordings(data, tmp_path_factory.mktemp("arm14"), mode="physics",
                                        table1_md="request", params={}, provenance=PROV)
     return data, files
@@ -235,6 +235,10 @@ def test_recording_has_a_capsule_per_body_on_the_forward_kinematics(rrd):
         if b in ("upper_arm", "forearm", "hand", "clavicle", "torso"):
             assert length == pytest.approx(L.number(f"lengths.{b}", "m"), rel=1e-6), b
         assert _static(store, path, "Capsules3D:labels") == [b]
+    ghost = "/world/flat/ghost"
+    for b in MODEL.bodies:  # the replay's capsules too, one per body
+        ghost += f"/{b}"
+        assert _static(store, ghost, "Capsules3D:labels") == [b]
     joints = np.array(_series(store, "/world/flat/joints", "Points3D:positions"))
     assert joints.shape == (A.N_SAMPLES, 6, 3)
     np.testing.assert_allclose(joints[:, 3], d.chain.points()["elbow"] + c, atol=1e-5)
