@@ -258,9 +258,10 @@ class ServeRecordingData:
     ----------
     t : ndarray (N,)
         Sample times from the start of the swing, s, strictly increasing; ``t[-1] = T`` (impact).
-    q : ndarray (N, 12)
-        Joint angles theta_1..theta_12, rad (Sec. 4 trajectories).
-    tau, tau_in, tau_g : ndarray (N, 12)
+    q : ndarray (N, n_joints)
+        Joint angles, rad (Sec. 4 trajectories): theta_1..theta_12 on the paper's chain,
+        ``model.n_joints`` of another chain.
+    tau, tau_in, tau_g : ndarray (N, n_joints)
         Total, inertial and gravitational generalised torques (Sec. 5.2-5.3), N m.
     chain : ChainState
         :func:`servelib.kinematics.forward_kinematics` at ``q`` (body frame), batch shape ``(N,)``.
@@ -283,7 +284,7 @@ class ServeRecordingData:
         m, court frame (``Flight.bounce_point``): the bounce marker.
     ghost_t, ghost_q, ghost_chain, ghost_restarts, ghost_q_error : optional
         The forward-dynamics replay by multiple shooting (:class:`servelib.replay.ShootingPath`):
-        times (K,) s in ``[0, T]``, angles (K, 12) rad, their forward kinematics (batch ``(K,)``,
+        times (K,) s in ``[0, T]``, angles (K, n_joints) rad, their forward kinematics (batch ``(K,)``,
         body frame), the restart times (S,) s and the largest end error, rad.
     model : ChainModel, optional
         The chain ``q`` is of: its bodies, points and joint labels name the capsules and series
