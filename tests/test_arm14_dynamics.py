@@ -148,3 +148,387 @@ def test_root_acceleration_shape_is_checked():
         dynamics.inverse_dynamics(ARM14, b, q, qd, qdd, a_root=np.zeros((3, 3)))
     with pytest.raises(InputError, match="a_root"):
         dynamics.inverse_dynamics(ARM14, b, q, qd, qdd, a_root=[0.0, np.nan, 1.0])
+
+
+# --------------------------------------------------------------------------------------------------
+# Forward kinematics against rotation products written out here
+# --------------------------------------------------------------------------------------------------
+def _chain_toml():
+    with open(data_dir() / "chains" / "arm14.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+def _rx(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _ry(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def _rz(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def _arm14_by_hand(q):
+    """The chain file's header, written out: trunk Rz Rx Ry at the hip; girdle Rz Ry(-) at the
+    sternal notch (L_torso up); ISB shoulder Rz Ry(-) Rz at the glenohumeral centre (L_clav along
+    the clavicle); elbow flexion Rx then pronation Rz at L_upper_arm down the humerus; wrist Rx Ry
+    at L_forearm down; grip Rot(palm = +y) Rot(thumb = +x) at L_hand down; head L_rkt on the
+    heading (thumb = +x)."""
+    L = {k: v["value"] for k, v in _chain_toml()["lengths"].items()}
+    hip = np.array([0.0, 0.0, L["hip_height"]])
+    R_t = _rz(q[0]) @ _rx(q[1]) @ _ry(q[2])
+    sternum = hip + R_t @ [0, 0, L["torso"]]
+    R_c = R_t @ _rz(q[3]) @ _ry(-q[4])
+    shoulder = sternum + R_c @ [L["clavicle"], 0, 0]
+    R_u = R_c @ _rz(q[5]) @ _ry(-q[6]) @ _rz(q[7])
+    elbow = shoulder + R_u @ [0, 0, -L["upper_arm"]]
+    R_f = R_u @ _rx(q[8]) @ _rz(q[9])
+    wrist = elbow + R_f @ [0, 0, -L["forearm"]]
+    R_h = R_f @ _rx(q[10]) @ _ry(q[11])
+    grip = wrist + R_h @ [0, 0, -L["hand"]]
+    R_r = R_h @ _ry(q[12]) @ _rx(q[13])
+    head = grip + R_r @ [L["racket"], 0, 0]
+    return [R_t, R_c, R_u, R_f, R_h, R_r], [hip, sternum, shoulder, elbow, wrist, grip], head
+
+
+def test_forward_kinematics_equals_the_hand_built_chain():
+    from servelib.kinematics import forward_kinematics
+
+    q = np.random.default_rng(5).uniform(-np.pi, np.pi, (300, 14))  # > SMALL_N: both FK variants
+    for Q in (q[:7], q):
+        st = forward_kinematics(ARM14, Q)
+        for i in range(0, len(Q), 37):
+            R, o, head = _arm14_by_hand(Q[i])
+            np.testing.assert_allclose(st.R_body[i], np.array(R), rtol=0, atol=1e-14)
+            np.testing.assert_allclose(st.o_body[i], np.array(o), rtol=0, atol=1e-14)
+            np.testing.assert_allclose(st.r_head_W[i], head, rtol=0, atol=1e-14)
+            np.testing.assert_allclose(st.v_rkt_W[i], R[-1][:, 0], rtol=0, atol=1e-14)
+            np.testing.assert_allclose(st.n_rkt_W[i], R[-1][:, 1], rtol=0, atol=1e-14)
+    assert ARM14.bodies == ("torso", "clavicle", "upper_arm", "forearm", "hand", "racket")
+    # zero posture: the anatomical position, arm hanging below the shoulder
+    st = forward_kinematics(ARM14, np.zeros(14))
+    L = {k: v["value"] for k, v in _chain_toml()["lengths"].items()}
+    np.testing.assert_allclose(st.o_body[4] - st.o_body[2], [0, 0, -L["upper_arm"] - L["forearm"]], atol=1e-15)
+
+
+def test_analytic_jacobians_equal_central_differences(body14):
+    from servelib.kinematics import body_point_W, forward_kinematics, point_jacobian, rotational_jacobian, vee
+
+    rng = np.random.default_rng(6)
+    eps = 1e-6
+    for q in rng.uniform(-np.pi, np.pi, (4, 14)):
+        st = forward_kinematics(ARM14, q)
+        for k, name in enumerate(ARM14.bodies):
+            G = body_point_W(st, name, body14.com_local[k], ARM14.bodies)
+            Jv = point_jacobian(ARM14, st, name, G)
+            Jw = rotational_jacobian(ARM14, st, name)
+            E = np.eye(14) * eps
+            sp, sm = forward_kinematics(ARM14, q + E), forward_kinematics(ARM14, q - E)
+            Gp = np.array([body_point_W(sp, name, body14.com_local[k], ARM14.bodies)[i] for i in range(14)])
+            Gm = np.array([body_point_W(sm, name, body14.com_local[k], ARM14.bodies)[i] for i in range(14)])
+            Jv_fd = ((Gp - Gm) / (2 * eps)).T
+            Jw_fd = vee((sp.R_body[:, k] - sm.R_body[:, k]) @ st.R_body[k].T / (2 * eps)).T
+            # truncation ~eps^2 |d3G|, round-off ~1e-16/eps: both below 1e-8 m/rad
+            np.testing.assert_allclose(Jv, Jv_fd, rtol=0, atol=1e-8)
+            np.testing.assert_allclose(Jw, Jw_fd, rtol=0, atol=1e-8)
+        Jh = point_jacobian(ARM14, st, "racket", st.r_head_W)
+        hp = np.array([forward_kinematics(ARM14, q + e).r_head_W for e in np.eye(14) * eps])
+        hm = np.array([forward_kinematics(ARM14, q - e).r_head_W for e in np.eye(14) * eps])
+        np.testing.assert_allclose(Jh, ((hp - hm) / (2 * eps)).T, rtol=0, atol=1e-8)
+
+
+# --------------------------------------------------------------------------------------------------
+# Pinocchio and MuJoCo on the exported files
+# --------------------------------------------------------------------------------------------------
+pin = pytest.importorskip("pinocchio")
+
+
+def _pin_from_urdf(text, gravity):
+    pm = pin.buildModelFromXML(text)
+    pm.gravity.linear = np.asarray(gravity, float)
+    return pm, pm.createData()
+
+
+@pytest.fixture(scope="module")
+def pin14(body14, tmp_path_factory):
+    """Pinocchio's model of the URDF that ``servelib model --urdf FILE --chain arm14`` writes."""
+    import json
+    import subprocess
+    import sys
+
+    from servelib import urdf
+
+    out = tmp_path_factory.mktemp("arm14") / "arm14.urdf"
+    r = subprocess.run([sys.executable, "-m", "servelib.cli", "model", "--urdf", str(out), "--chain", "arm14"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    mapping = json.loads(urdf.mapping_path(out).read_text())
+    assert mapping["chain"] == "arm14"
+    assert [j["joint"] for j in mapping["joints"]] == list(range(1, 15))
+    assert [j["label"] for j in mapping["joints"]] == list(ARM14.labels)
+    pm, pd = _pin_from_urdf(out.read_text(), mapping["gravity"])
+    idx = np.array([pm.idx_qs[pm.getJointId(j["urdf_joint"])] for j in mapping["joints"]])
+    return pm, pd, idx, out
+
+
+def test_inverse_dynamics_equals_pinocchio_rnea(body14, pin14):
+    pm, pd, idx, _ = pin14
+    q, qd, qdd = _states(14, 40, 7)
+    T = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd)
+    zero = np.zeros(14)
+    for i in range(len(q)):
+        x = np.empty((3, pm.nq))
+        x[:, idx] = q[i], qd[i], qdd[i]
+        tau = pin.rnea(pm, pd, x[0], x[1], x[2])[idx]
+        tau_g = pin.rnea(pm, pd, x[0], zero, zero)[idx]
+        # measured ~6e-16 of the peak; 1e-9 catches any wrong mass, offset or axis
+        assert np.abs(T.tau[i] - tau).max() <= 1e-9 * np.abs(tau).max()
+        assert np.abs(T.tau_g[i] - tau_g).max() <= 1e-9 * np.abs(tau_g).max()
+
+
+def test_mass_matrix_equals_pinocchio_crba(body14, pin14):
+    pm, pd, idx, _ = pin14
+    q = np.random.default_rng(8).uniform(-np.pi, np.pi, (10, 14))
+    M = dynamics.mass_matrix(ARM14, body14, q)
+    for i in range(len(q)):
+        x = np.empty(pm.nq)
+        x[idx] = q[i]
+        Mp = pin.crba(pm, pd, x)
+        Mp = np.triu(Mp) + np.triu(Mp, 1).T
+        Mp = Mp[np.ix_(idx, idx)]
+        assert np.abs(M[i] - Mp).max() <= 1e-12 * np.abs(Mp).max()
+
+
+def _with_root_slider(text):
+    """The URDF with three prismatic joints (x, y, z) between the ground and the chain's root."""
+    slides = []
+    parent = "ground"
+    for k, ax in enumerate(("1 0 0", "0 1 0", "0 0 1")):
+        slides += [f'  <link name="slide_{k}"/>', f'  <joint name="hip_slide_{k}" type="prismatic">',
+                   f'    <parent link="{parent}"/>', f'    <child link="slide_{k}"/>',
+                   '    <origin xyz="0 0 0" rpy="0 0 0"/>', f'    <axis xyz="{ax}"/>',
+                   '    <limit lower="-10" upper="10" effort="1e6" velocity="1e6"/>', '  </joint>']
+        parent = f"slide_{k}"
+    head, tail = text.split('  <link name="ground"/>\n', 1)
+    tail = tail.replace('<parent link="ground"/>', f'<parent link="{parent}"/>', 1)
+    return head + '  <link name="ground"/>\n' + "\n".join(slides) + "\n" + tail
+
+
+@pytest.mark.parametrize("chain", [PAPER12, ARM14], ids=["paper12", "arm14"])
+def test_root_acceleration_equals_pinocchio_with_a_sliding_hip(chain):
+    """A hip driven by prescribed prismatic joints (position, velocity and acceleration set in
+    Pinocchio): the revolute joints' torques equal inverse_dynamics with a_root = the slides'
+    acceleration (the hip's position and velocity do not enter)."""
+    from servelib.urdf import chain_to_urdf, joint_name
+
+    b = BodyParams.from_data(chain)
+    pm, pd = _pin_from_urdf(_with_root_slider(chain_to_urdf(chain, b)), b.g)
+    nj = chain.n_joints
+    idx = np.array([pm.idx_qs[pm.getJointId(joint_name(n, chain))] for n in range(1, nj + 1)])
+    sl = np.array([pm.idx_qs[pm.getJointId(f"hip_slide_{k}")] for k in range(3)])
+    rng = np.random.default_rng(9)
+    q, qd, qdd = _states(nj, 12, 10)
+    a_root = rng.normal(0.0, 8.0, (12, 3))
+    a_root[:, 2] += 12.0  # a vertical hip drive on top
+    T = dynamics.inverse_dynamics(chain, b, q, qd, qdd, a_root=a_root)
+    T_vert = dynamics.inverse_dynamics(chain, b, q, qd, qdd, a_root=a_root[0] * [0, 0, 1])
+    for i in range(len(q)):
+        x = np.zeros((3, pm.nq))
+        x[:, idx] = q[i], qd[i], qdd[i]
+        x[:, sl] = rng.normal(size=3), rng.normal(size=3), a_root[i]
+        tau = pin.rnea(pm, pd, x[0], x[1], x[2])[idx]
+        assert np.abs(T.tau[i] - tau).max() <= 1e-9 * np.abs(tau).max()
+        if i == 0:
+            x[:, sl] = 0.0
+            x[2, sl[2]] = a_root[0, 2]
+            tau = pin.rnea(pm, pd, x[0], x[1], x[2])[idx]
+            assert np.abs(T_vert.tau[0] - tau).max() <= 1e-9 * np.abs(tau).max()
+
+
+def test_mujoco_inverse_and_gravity_equal_servelib(body14):
+    mujoco = pytest.importorskip("mujoco")  # noqa: F841
+    from servelib import engines
+
+    ch = engines.mujoco_chain(ARM14, body14)
+    q, qd, qdd = _states(14, 20, 11)
+    q[:, 6] = np.clip(q[:, 6], 0.3, 2.8)  # away from the straight-down arm (joints 6 and 8 collinear)
+    T = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd)
+    tau = engines.mujoco_inverse(ch, q, qd, qdd)
+    tau_g = engines.mujoco_gravity(ch, q)
+    assert np.abs(T.tau - tau).max() <= 1e-9 * np.abs(tau).max()
+    assert np.abs(T.tau_g - tau_g).max() <= 1e-9 * np.abs(tau_g).max()
+    # the body masses MuJoCo holds are servelib's
+    m = ch[0]
+    import mujoco as mj
+
+    got = [m.body_mass[mj.mj_name2id(m, mj.mjtObj.mjOBJ_BODY, b)] for b in ARM14.bodies]
+    np.testing.assert_array_equal(got, body14.masses)
+
+
+# --------------------------------------------------------------------------------------------------
+# Interface wrenches and anatomical moments
+# --------------------------------------------------------------------------------------------------
+def test_interfaces_follow_the_chain_files():
+    from servelib import anatomy
+
+    assert anatomy.interfaces(PAPER12) == anatomy.INTERFACES
+    assert anatomy.interfaces(ARM14) == {
+        "hip": (None, "torso", (1, 2, 3)), "sternum": ("torso", "clavicle", (4, 5)),
+        "shoulder": ("clavicle", "upper_arm", (6, 7, 8)), "elbow": ("upper_arm", "forearm", (9, 10)),
+        "wrist": ("forearm", "hand", (11, 12)), "grip": ("hand", "racket", (13, 14))}
+
+
+def test_elbow_wrench_equals_pinocchios_joint_force(body14, pin14):
+    """Pinocchio's ``data.f[i]`` after ``rnea`` is the spatial force transmitted through joint ``i``
+    to its subtree, in the joint's local frame (origin at the joint): at the elbow flexion joint 9,
+    the frame after flexion with its origin at the elbow centre."""
+    from servelib import anatomy
+
+    pm, pd, idx, _ = pin14
+    q, qd, qdd = _states(14, 15, 12)
+    W = anatomy.interface_wrenches(ARM14, body14, q, qd, qdd)
+    A = anatomy.anatomical_moments(ARM14, body14, q, qd, qdd)
+    jid = pm.getJointId("joint_9")
+    for i in range(len(q)):
+        x = np.empty((3, pm.nq))
+        x[:, idx] = q[i], qd[i], qdd[i]
+        pin.rnea(pm, pd, x[0], x[1], x[2])
+        f = pd.f[jid]
+        R9 = W.R_joint[i, 8]
+        M_loc, F_loc = R9.T @ W.moment["elbow"][i], R9.T @ W.force["elbow"][i]
+        scale = np.abs(f.angular).max()
+        assert np.abs(M_loc - f.angular).max() <= 1e-9 * scale
+        assert np.abs(F_loc - f.linear).max() <= 1e-9 * np.abs(f.linear).max()
+        # varus = the +y component in the frame after flexion, flexion the +x component
+        assert abs(A.elbow_varus[i] - f.angular[1]) <= 1e-9 * scale
+        assert abs(A.elbow_flexion[i] - f.angular[0]) <= 1e-9 * scale
+    # the moments on joint axes are the joint torques (virtual power, Eq. 29)
+    T = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd)
+    pk = np.abs(T.tau).max()
+    for got, want in ((A.shoulder_internal_rotation, T.tau[:, 7]), (A.elbow_flexion, T.tau[:, 8]),
+                      (A.forearm_pronation, T.tau[:, 9]), (A.wrist_flexion, T.tau[:, 10]),
+                      (A.wrist_radial_deviation, -T.tau[:, 11])):
+        assert np.abs(got - want).max() <= 1e-12 * pk
+    for name, (_, _, joints) in anatomy.interfaces(ARM14).items():
+        for n in joints:
+            proj = np.einsum("ni,ni->n", W.R_joint[:, n - 1] @ ARM14.joints[n - 1].axis, W.moment[name])
+            assert np.abs(proj - T.tau[:, n - 1]).max() <= 1e-12 * pk
+
+
+def test_static_elbow_varus_by_hand(body14):
+    """Arm abducted to the horizontal (joint 7 = 90 deg, humerus along +x), elbow flexed 90 deg
+    (forearm forward, +y, flexion axis vertical), wrist and grip at zero: the hand continues the
+    forearm and the racket points up (its heading is the thumb = the flexion axis). Holding the
+    weight of forearm, hand and racket, the upper arm must push the forearm up, i.e. toward its
+    lateral side: a valgus moment, varus = -g sum_k m_k d_k with d_k the forward distance of each
+    centre of mass from the elbow (the racket's lies above the grip). Flexion and pronation
+    moments vanish (the weight's line meets the vertical flexion axis and the forearm's axis)."""
+    from servelib import anatomy
+
+    t = _body_toml()
+    q = np.zeros(14)
+    q[6], q[8] = np.pi / 2, np.pi / 2
+    A = anatomy.anatomical_moments(ARM14, body14, q, np.zeros(14), np.zeros(14))
+    Lf, Lh = ARM14.lengths["forearm"], ARM14.lengths["hand"]
+    M = _v(t["subject"]["mass"])
+    f_fa, f_hd = _v(t["de_leva"]["forearm"]["com_fraction"]), _v(t["de_leva"]["hand"]["com_fraction"])
+    l_hd = _v(t["de_leva"]["hand"]["length"]) * _v(t["subject"]["stature"]) / _v(t["de_leva"]["reference_stature"])
+    m_fa, m_hd = (_v(t["de_leva"][s]["mass_fraction"]) * M for s in ("forearm", "hand"))
+    m_r = _v(t["racket"]["mass"])
+    g = -_v(t["gravity"]["g"])[2]
+    varus = -g * (m_fa * f_fa * Lf + m_hd * (Lf + f_hd * l_hd) + m_r * (Lf + Lh))
+    assert A.elbow_varus[0] == pytest.approx(varus, rel=1e-12)
+    assert varus < 0.0  # a valgus moment: the weight pulls the forearm medially (down here)
+    assert abs(A.elbow_flexion[0]) <= 1e-12 and abs(A.forearm_pronation[0]) <= 1e-12
+
+
+def test_static_shoulder_moments_by_hand(body14):
+    """The arm held horizontal, abducted (elevation 90 deg in the frontal plane) and forward-flexed
+    (plane of elevation 90 deg): the weight of arm and racket (the racket points up, along the
+    thumb) acts about the thorax's anterior axis X_t (abducted) or its lateral axis Z_t (forward)
+    with the moment sum_k m_k g d_k, d_k the horizontal distance of each centre of mass from the
+    shoulder; horizontal adduction and internal rotation moments vanish."""
+    from servelib import anatomy
+
+    t = _body_toml()
+    q = np.zeros((2, 14))
+    q[0, 6] = np.pi / 2
+    q[1, 5], q[1, 6] = np.pi / 2, np.pi / 2
+    A = anatomy.anatomical_moments(ARM14, body14, q, np.zeros_like(q), np.zeros_like(q))
+    L = ARM14.lengths
+    Lu, Lf = L["upper_arm"], L["forearm"]
+    M = _v(t["subject"]["mass"])
+    dl = t["de_leva"]
+    f = {s: _v(dl[s]["com_fraction"]) for s in ("upper_arm", "forearm", "hand")}
+    m = {s: _v(dl[s]["mass_fraction"]) * M for s in ("upper_arm", "forearm", "hand")}
+    l_hd = _v(dl["hand"]["length"]) * _v(t["subject"]["stature"]) / _v(dl["reference_stature"])
+    g = -_v(t["gravity"]["g"])[2]
+    moment = g * (m["upper_arm"] * f["upper_arm"] * Lu + m["forearm"] * (Lu + f["forearm"] * Lf)
+                  + m["hand"] * (Lu + Lf + f["hand"] * l_hd) + _v(t["racket"]["mass"]) * (Lu + Lf + L["hand"]))
+    assert np.abs(A.shoulder_horizontal_adduction).max() <= 1e-12
+    assert np.abs(A.shoulder_internal_rotation).max() <= 1e-12
+    # abducted: the clavicle holds the arm up by a moment about -X_t (posterior); forward: about +Z_t
+    np.testing.assert_allclose(A.shoulder_thorax[0], [-moment, 0.0, 0.0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(A.shoulder_thorax[1], [0.0, 0.0, moment], rtol=1e-12, atol=1e-12)
+
+
+# --------------------------------------------------------------------------------------------------
+# Energy balance and the paper's recipe on arm14
+# --------------------------------------------------------------------------------------------------
+def _cubic(seed):
+    c = np.random.default_rng(seed).normal(size=(4, 14))
+
+    def q_of_t(t):
+        t = np.asarray(t, float)[:, None]
+        return c[0] + c[1] * t + c[2] * t**2 + c[3] * t**3
+
+    def traj(t):
+        t = np.asarray(t, float)[:, None]
+        return q_of_t(t[:, 0]), c[1] + 2 * c[2] * t + 3 * c[3] * t**2
+
+    def qdd(t):
+        return 2 * c[2] + 6 * c[3] * np.asarray(t, float)[:, None]
+
+    return q_of_t, traj, qdd
+
+
+def test_power_balance_and_kinetic_energy(body14):
+    """tau . qd = d(T + V)/dt (energy from the Jacobians, independent of the torque code), and
+    T = qd . M qd / 2 with M of the composite-rigid-body algorithm."""
+    _, traj, qdd_of_t = _cubic(13)
+    t = np.linspace(0.0, 0.5, 61)
+    q, qd = traj(t)
+    T = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd_of_t(t))
+    pb = dynamics.power_balance(ARM14, body14, traj, t, T.tau)
+    assert pb.relative_error <= 1e-8  # 6th-order difference at dt = 0.5 ms: measured ~4e-12
+    M = dynamics.mass_matrix(ARM14, body14, q)
+    ke = dynamics.kinetic_energy(ARM14, body14, q, qd)
+    np.testing.assert_allclose(ke, 0.5 * np.einsum("ni,nij,nj->n", qd, M, qd), rtol=1e-12)
+
+
+def test_paper_recipe_converges_to_the_exact_path(body14):
+    """Finite differences in time and in q (Secs. 5.1-5.2): error O(h^2) on a cubic."""
+    q_of_t, traj, qdd_of_t = _cubic(14)
+    t = np.linspace(0.0, 0.5, 41)
+    q, qd = traj(t)
+    T = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd_of_t(t))
+    errs = [np.abs(dynamics.inverse_dynamics_paper(ARM14, body14, q_of_t, t, h=h).tau - T.tau).max()
+            for h in (2e-3, 1e-3)]
+    assert errs[0] <= 1e-3 * np.abs(T.tau).max()
+    assert 3.0 <= errs[0] / errs[1] <= 5.0  # second order
+
+
+def test_body_split_sums_to_the_torques_with_a_moving_hip(body14):
+    q, qd, qdd = _states(14, 30, 15)
+    a = np.array([0.0, 0.0, 9.0])
+    parts = dynamics.body_torque_split(ARM14, body14, q, qd, qdd, a_root=a)
+    total = dynamics.inverse_dynamics(ARM14, body14, q, qd, qdd, a_root=a)
+    assert list(parts) == list(ARM14.bodies)
+    assert np.abs(sum(p.tau for p in parts.values()) - total.tau).max() <= 1e-12 * np.abs(total.tau).max()
+    # the torso is moved by the trunk joints 1-3 only: its share is zero on the others
+    assert np.abs(parts["torso"].tau[:, 3:]).max() <= 1e-12 * np.abs(total.tau).max()

@@ -327,15 +327,16 @@ def test_design_on_arm14_writes_fourteen_joints(tmp_path):
 def test_shoulder_moment_of_a_static_posture():
     """At rest the shoulder joints hold the distal bodies against gravity: the moment the girdle
     exerts on them about the glenohumeral centre is M = -sum_k (G_k - o) x m_k g (statics, bodies
-    upper arm to racket); joint_anatomical_moments rebuilds M from tau_6, tau_7, tau_8 alone."""
-    from servelib.laws import compare
+    upper arm to racket), which the comparison's anatomical moments resolve in thorax axes; its
+    component on the humeral long axis is tau_8 (joint 8 turns about it through the centre)."""
+    from servelib import anatomy
 
     b = dynamics.BodyParams.from_data(ARM14)
     q = np.deg2rad([10.0, -5.0, 8.0, 5.0, 10.0, 20.0, 100.0, -60.0, 30.0, 20.0, 10.0, 5.0, 50.0, 30.0])
     z = np.zeros((1, 14))
     tau = dynamics.inverse_dynamics(ARM14, b, q[None], z, z).tau
     s = forward_kinematics(ARM14, q[None])
-    mom = compare.joint_anatomical_moments(ARM14, s, tau)
+    mom = anatomy.anatomical_moments(ARM14, b, q[None], z, z)
     o = s.points()["shoulder"][0]
     M = np.zeros(3)
     for k in range(ARM14.bodies.index("upper_arm"), len(ARM14.bodies)):
@@ -344,7 +345,7 @@ def test_shoulder_moment_of_a_static_posture():
     Rt = s.R_body[0, ARM14.bodies.index("torso")]
     np.testing.assert_allclose(mom.shoulder_thorax[0], [Rt[:, 1] @ M, Rt[:, 2] @ M, Rt[:, 0] @ M],
                                atol=1e-12 * np.linalg.norm(M))
-    assert mom.shoulder_internal_rotation[0] == tau[0, 7] and mom.wrist_radial_deviation[0] == -tau[0, 11]
+    assert mom.shoulder_internal_rotation[0] == pytest.approx(tau[0, 7], abs=1e-12 * np.linalg.norm(M))
 
 
 def test_law_comparison_on_arm14(postures, tp, swings):

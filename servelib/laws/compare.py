@@ -189,31 +189,6 @@ def groups_of(model: ChainModel) -> dict:
     return {k.split(".", 2)[2]: tuple(int(j) for j in spec.entries[k].value) for k in spec.keys("torque.groups.")}
 
 
-def joint_anatomical_moments(model: ChainModel, state: ChainState, tau) -> anatomy.AnatomicalMoments:
-    """Anatomical moments of a chain whose joints are anatomical (``[anatomy]`` of its chain file).
-
-    The three shoulder joints share the glenohumeral centre, so ``tau_j = n_j . M`` (virtual power,
-    Eq. 29) for their world axes ``n_j`` fixes the shoulder moment ``M = N^-T tau`` (``N`` the 3x3
-    matrix of the axes; regular away from the hanging arm's gimbal lock); ``M`` resolved in the
-    torso's ISB thorax axes (X_t anterior = +y, Y_t superior = +z, Z_t right = +x) gives the
-    horizontal adduction (about Y_t). Internal rotation, wrist flexion and ulnar deviation are the
-    torques of their own joints (radial deviation = -ulnar); the wrist's axial moment is not a
-    joint torque of the chain (NaN)."""
-    spec = load_chain(model.name)
-    tau = np.atleast_2d(np.asarray(tau, dtype=float))
-    sh = np.array(spec.entries["anatomy.shoulder"].value, dtype=int) - 1
-    Nw = state.axis_W[:, sh]                                         # (N, 3 joints, 3)
-    M = np.linalg.solve(Nw, tau[:, sh][..., None])[..., 0]
-    Rt = state.R_body[:, model.bodies.index("torso")]
-    thorax = np.stack([np.einsum("ni,ni->n", Rt[:, :, k], M) for k in (1, 2, 0)], axis=-1)
-
-    def jt(key):
-        return tau[:, int(spec.entries[f"anatomy.{key}"].value) - 1]
-
-    return anatomy.AnatomicalMoments(jt("internal_rotation"), thorax[:, 1], thorax, jt("wrist_flexion"),
-                                     -jt("ulnar_deviation"), np.full(tau.shape[0], np.nan), jt("elbow"))
-
-
 def segment_speeds(model: ChainModel, q, qd, state: ChainState | None = None, sequence: tuple | None = None) -> dict:
     """``{segment: |omega_b|}`` (N,) rad/s of the kinematic sequence (:func:`sequence_of`, default
     :data:`SEQUENCE`) (Eq. 12: ``omega = J_omega dq/dt``)."""
@@ -246,9 +221,7 @@ def law_comparison(model: ChainModel, body: dynamics.BodyParams, result: LawResu
     q, qd, qdd = result.evaluate(t)
     tau = dynamics.inverse_dynamics(model, body, q, qd, qdd)
     st = forward_kinematics(model, q)
-    paper = model.name == DEFAULT_CHAIN
-    mom = (anatomy.anatomical_moments(model, body, q, qd, qdd) if paper
-           else joint_anatomical_moments(model, st, tau.tau))
+    mom = anatomy.anatomical_moments(model, body, q, qd, qdd)
     seq = sequence_of(model)
     w = segment_speeds(model, q, qd, st, seq)
     return LawComparison(law=result.law, t=t, q=q, qd=qd, qdd=qdd, torques=tau, moments=mom, segment_speed=w,
