@@ -639,10 +639,11 @@ def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("pn
     snaps = {k: trajectory.snapshots(r.model, r.swing, cfg.snapshot_s)}
     paths = {k: trajectory.snapshots(r.model, r.swing, np.linspace(0, 1, cfg.head_path_samples)).state.r_head_W}
     tp = trajectory.TrajectoryParams.from_data()
+    model = None if r.model.name == DEFAULT_CHAIN else r.model   # the paper's chain: the paper's figures
     figs = fig_traj.trajectory_figures({k: (r.s, r.q)}, snaps, {k: r.sweep}, {k: r.swing.T},
-                                       (tp.T_min, tp.T_max), paths=paths)
+                                       (tp.T_min, tp.T_max), paths=paths, model=model)
     plt.close(figs.pop("TSweep"))  # the residual-flatness check of Sec. 4.3 is in results.json
-    figs.update(fig_dyn.torque_figures({k: r.torques}, {k: r.s}))
+    figs.update(fig_dyn.torque_figures({k: r.torques}, {k: r.s}, model=model))
     written = []
     for label, fig in figs.items():
         written += save_figure(fig, out_dir, label, mode="physics", provenance=provenance, formats=formats)
@@ -650,39 +651,18 @@ def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("pn
     return written
 
 
-#: Chains :mod:`servelib.figures` and :mod:`servelib.recording` draw (they are written for the
-#: paper's twelve joints and five bodies); a design on another chain writes ``results.json`` only
-#: and says so in it (``not_drawn``).
-DRAWN_CHAINS = (DEFAULT_CHAIN,)
-
-
-def not_drawn(d: Design, figures: bool, recording: bool) -> dict:
-    """``{"figures" | "recording": reason}`` for the artifacts asked for that the chain of ``d``
-    cannot have (:data:`DRAWN_CHAINS`)."""
-    name = d.result.model.name
-    if name in DRAWN_CHAINS:
-        return {}
-    why = (f"not drawn: the figures and the recording are written for the chains {DRAWN_CHAINS}, "
-           f"not {name!r} ({d.result.model.n_joints} joints)")
-    return {k: why for k, asked in (("figures", figures), ("recording", recording)) if asked}
-
-
 def write_design(d: Design, out, *, figures: bool = True, recording: bool = True, provenance: dict,
                  formats: tuple = ("png",)) -> list:
     """Write ``results.json``, the figures (``figures/``, in ``formats``) and ``serve.rrd`` of ``d``
-    into ``out`` (the figures and the recording only for :data:`DRAWN_CHAINS`; :func:`not_drawn`)."""
+    into ``out``."""
     import json
 
     from servelib.io import atomic_write_bytes, atomic_write_text
 
     out = Path(out)
     r, k = d.result, d.request.kind
-    skipped = not_drawn(d, figures, recording)
-    figures, recording = figures and "figures" not in skipped, recording and "recording" not in skipped
-    res = results(d, provenance)
-    if skipped:
-        res["not_drawn"] = skipped
-    written = [atomic_write_text(out / "results.json", json.dumps(res, indent=1, allow_nan=False) + "\n")]
+    written = [atomic_write_text(out / "results.json", json.dumps(results(d, provenance), indent=1,
+                                                                   allow_nan=False) + "\n")]
     if figures:
         written += write_figures(d, out / "figures", provenance=provenance, formats=formats)
     if recording:
@@ -692,7 +672,8 @@ def write_design(d: Design, out, *, figures: bool = True, recording: bool = True
         data = rec.ServeRecordingData(t=r.t, q=r.q, tau=r.torques.tau, tau_in=r.torques.tau_in,
                                       tau_g=r.torques.tau_g, chain=r.chain, racket_velocity=r.v_head,
                                       ball_t=r.launch.flight.t, ball_r=r.launch.flight.r,
-                                      server_position=r.model.server_position_C)
+                                      server_position=r.model.server_position_C,
+                                      model=None if r.model.name == DEFAULT_CHAIN else r.model)
         summary = "\n".join(f"- {key}: {val}" for key, val in d.request.as_dict().items())
         blob = rec.recording_bytes(d.request.name, {k: data}, "physics", (summary, {}, provenance),
                                    RacketFace.from_data(), CourtParams.from_data())

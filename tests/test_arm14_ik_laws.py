@@ -313,7 +313,9 @@ def test_design_on_arm14_writes_fourteen_joints(tmp_path):
     assert res["chain"] == "arm14" and res["request"]["chain"] == "arm14"
     e = res["serves"]["serve"]
     assert len(e["q_final_deg"]) == 14 and len(e["tau_peak"]) == 14 and np.shape(e["q"])[1] == 14
-    assert set(res["not_drawn"]) == {"figures", "recording"}
+    out = tmp_path / "out"
+    assert {p.name for p in (out / "figures").iterdir()} == {"jointAngles.png", "jointTorques.png", "kickServe3D.png"}
+    assert (out / "serve.rrd").stat().st_size > 0
     r = d.result
     assert r.model.name == "arm14" and r.law == "torque"
     p = ik.IKParams.for_model(r.model)
