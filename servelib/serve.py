@@ -729,7 +729,7 @@ def summary_line(d: Design) -> str:
     net = r.launch.judgement.net_clearance
     return (f"{d.what} ({req.player.height:.2f} m, {req.player.mass:.0f} kg, {req.player.sex}, "
             f"{req.player.hand}-handed, {req.court} court): bounces at {_fmt_point(b)} m, clears the net by "
-            f"{net * 1e3:.0f} mm; T = {r.swing.T:.3f} s, hip {r.posture.ik.hip_height:.2f} m, racket head "
+            f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s, hip {r.posture.ik.hip_height:.2f} m, racket head "
             f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; peak |tau| theta6 {peak[5]:.1f}, "
             f"theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m")
 
