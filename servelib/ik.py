@@ -229,9 +229,11 @@ class IKParams:
         are the paper's (``chain.inputs = "paper"``, ``paper12``: bit for bit the same), else the
         chain file's ``[limits]``, ``[ik]`` and ``[ik.hip]`` (the hip bounds relative to the
         model's standing hip height ``model.r_hip_B[2]``, so a scaled player's chain gets scaled
-        bounds) with the numerical settings of ``data/ik.toml`` ([tolerance], [starts])."""
+        bounds: pass the chain standing, as ``ChainModel.from_data`` or ``servelib.body.player_model``
+        build it, not a posture's :func:`model_at_hip`) with the numerical settings of
+        ``data/ik.toml`` ([tolerance], [starts])."""
         spec = load_chain(model.name)
-        if chain_inputs(model) == "paper":
+        if spec.string("chain.inputs", ("paper", "chain")) == "paper":
             return cls.from_data(model.convention, **overrides)
         d = load("ik")
         n = model.n_joints

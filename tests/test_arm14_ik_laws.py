@@ -362,3 +362,21 @@ def test_law_comparison_on_arm14(postures, tp, swings):
     assert d["trunk_peak"] == pytest.approx(float(np.max(np.abs(c.torques.tau[:, :3]))))
     assert d["speed_ratio_fleisig"]["elbow_extension"] == pytest.approx(
         float(np.max(np.abs(c.qd[:, 8]))) / np.deg2rad(1510.0), rel=1e-12)
+
+
+def test_paper12_reads_the_paper_inputs():
+    """On paper12 (chain.inputs = "paper") the chain-generic constructors return the settings of
+    data/ik.toml, data/trajectory.toml and data/laws.toml exactly."""
+    m = ChainModel.from_data()
+    a, b = ik.IKParams.for_model(m), ik.IKParams.from_data()
+    for f in ("q_ref", "weights", "lower", "upper"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    assert (a.fixed, a.hip_lower, a.hip_upper) == (b.fixed, b.hip_lower, b.hip_upper) == ((11, 12), 0.70, 1.45)
+    t, u = trajectory.TrajectoryParams.for_model(m), trajectory.TrajectoryParams.from_data()
+    np.testing.assert_array_equal(t.q_initial, u.q_initial)
+    np.testing.assert_array_equal(t.free, u.free)
+    assert t.physiology.keys() == u.physiology.keys()
+    s = laws.LawSettings.from_data(m)
+    np.testing.assert_array_equal(s.torque_scale, [400.0] * 3 + [130.0] * 3 + [65.0] * 2 + [30.0] * 4)
+    np.testing.assert_allclose(s.speed_cap[3:5], np.deg2rad(1500.0), rtol=1e-15)
+    assert s.groups == laws.common.GROUPS
