@@ -293,8 +293,9 @@ def test_left_handers_serve_is_the_mirror_image(postures, tp, swings):
     bl = body.mirror_body(b)
     p = ik.IKParams.for_model(ARM14)
     rl = ik.solve_impact_posture(body.reflect_chain(ARM14), S @ P.impact_point_B, S @ P.racket.n_face_W, p)
-    assert np.max(np.abs(rl.q - P.ik.q)) <= 1e-6           # one SLSQP run on mirrored inputs
-    assert rl.hip_height == pytest.approx(P.ik.hip_height, abs=1e-6)
+    assert np.max(np.abs(rl.q - P.ik.q)) <= 1e-12
+    assert rl.hip_height == pytest.approx(P.ik.hip_height, abs=1e-12)
+    np.testing.assert_allclose(rl.r_head_W, S @ P.ik.r_head_W, atol=1e-12)
     r = swings["kick", "torque"]
     q, qd, qdd = r.evaluate(np.linspace(0.0, r.T, 101))
     sr, sl = forward_kinematics(P.model, q), forward_kinematics(left, q)
