@@ -123,7 +123,7 @@ def interfaces(model: ChainModel) -> dict:
     return out
 
 
-def interface_wrenches(model: ChainModel, body: BodyParams, q, qd, qdd) -> InterfaceWrenches:
+def interface_wrenches(model: ChainModel, body: BodyParams, q, qd, qdd, a_root=None) -> InterfaceWrenches:
     """Newton-Euler wrenches at the chain's interfaces (:func:`interfaces`, module docstring).
 
     Parameters
@@ -131,6 +131,9 @@ def interface_wrenches(model: ChainModel, body: BodyParams, q, qd, qdd) -> Inter
     model, body : ChainModel, BodyParams
     q, qd, qdd : array_like (N, n_joints) or (n_joints,)
         Joint angles (rad), rates (rad/s), accelerations (rad/s^2), joint-number order.
+    a_root : array_like (N, 3) or (3,), optional
+        Prescribed world acceleration of the root (hip), m/s^2 (:mod:`servelib.hipdrive`);
+        ``None``: the hip stands still.
 
     Returns
     -------
@@ -147,12 +150,13 @@ def interface_wrenches(model: ChainModel, body: BodyParams, q, qd, qdd) -> Inter
         raise InputError(f"q, qd, qdd must share a shape (N, {nj}), got {q.shape}, {qd.shape}, {qdd.shape}")
     st = forward_kinematics(model, q)
     n = q.shape[0]
+    a0 = np.zeros((n, 3)) if a_root is None else np.broadcast_to(as_finite_array("a_root", a_root), (n, 3))
     # forward recursion in chain order (world frame)
     w_after, al_after, a_org = {}, {}, {}
     for jt in model.joints:
         i = jt.number - 1
         if jt.parent < 0:
-            wp, alp, ap, op = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.broadcast_to(model.r_hip_B, (n, 3))
+            wp, alp, ap, op = np.zeros((n, 3)), np.zeros((n, 3)), a0, np.broadcast_to(model.r_hip_B, (n, 3))
         else:
             pn = model.joints[jt.parent].number
             wp, alp, ap, op = w_after[pn], al_after[pn], a_org[pn], st.o_joint[:, pn - 1]
@@ -260,11 +264,12 @@ def net_joint_moments(model: ChainModel, body: BodyParams, q, qd, qdd, wrenches:
     return out
 
 
-def anatomical_moments(model: ChainModel, body: BodyParams, q, qd, qdd) -> AnatomicalMoments:
+def anatomical_moments(model: ChainModel, body: BodyParams, q, qd, qdd, a_root=None) -> AnatomicalMoments:
     """Resolve :func:`interface_wrenches` at the shoulder, elbow (if the chain has one) and wrist in
     anatomical axes: ``paper12`` as the module docstring states, another chain by its file's
-    ``[anatomy]`` table (:func:`net_joint_moments`)."""
-    W = interface_wrenches(model, body, q, qd, qdd)
+    ``[anatomy]`` table (:func:`net_joint_moments`). ``a_root``: the hip's prescribed acceleration
+    (m/s^2, :func:`interface_wrenches`)."""
+    W = interface_wrenches(model, body, q, qd, qdd, a_root)
     if model.name != DEFAULT_CHAIN:
         return _table_moments(model, body, W)
     st = forward_kinematics(model, np.atleast_2d(q))

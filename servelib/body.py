@@ -140,8 +140,9 @@ def scale_chain(model: ChainModel, factors: dict) -> ChainModel:
         p0 = j.p0 if name is None else j.p0 * f.get(name, 1.0)
         joints.append(Joint(j.number, j.parent, _ro(p0), j.R0, j.axis, j.label))
     lengths = {n: L * f.get(n, 1.0) for n, L in model.lengths.items()}
+    standing = None if model.standing_hip is None else model.standing_hip * f.get("hip_height", 1.0)
     return dataclasses.replace(model, joints=tuple(joints), lengths=lengths,
-                               r_hip_B=_ro(model.r_hip_B * f.get("hip_height", 1.0)))
+                               r_hip_B=_ro(model.r_hip_B * f.get("hip_height", 1.0)), standing_hip=standing)
 
 
 def scale_body(body: BodyParams, length: float, mass: float) -> BodyParams:

@@ -661,7 +661,7 @@ def inverse_dynamics(model: ChainModel, body: BodyParams, q, qd, qdd, a_root=Non
 
 
 def inverse_dynamics_paper(model: ChainModel, body: BodyParams, q_of_t, t, h: float = PAPER_TIME_STEP,
-                           eps: float = JACOBIAN_STEP) -> Torques:
+                           eps: float = JACOBIAN_STEP, a_root=None) -> Torques:
     """Joint torques by the paper's recipe (Secs. 5.1-5.3): finite differences in time and in ``q``.
 
     Parameters
@@ -677,6 +677,9 @@ def inverse_dynamics_paper(model: ChainModel, body: BodyParams, q_of_t, t, h: fl
         Central-difference step in time, s; ``0 < h <= T / 10`` (Sec. 5.1 uses 2 ms).
     eps : float
         Central-difference step of the Jacobians in ``q``, rad, in ``(0, 1e-2]``.
+    a_root : array_like (N, 3) or (3,), optional
+        Prescribed world acceleration of the root (hip) at ``t``, m/s^2, as in
+        :func:`inverse_dynamics`: added to every centre-of-mass acceleration of ``tau_in``.
 
     Returns
     -------
@@ -718,14 +721,19 @@ def inverse_dynamics_paper(model: ChainModel, body: BodyParams, q_of_t, t, h: fl
     bc = _body_consts(body)
     q3 = q3.reshape(3, n, NJ)
     tx = np.empty((2, NJ, n))
+    if a_root is not None:
+        a_root = as_finite_array("a_root", a_root)
+        if a_root.shape not in ((3,), (n, 3)):
+            raise InputError(f"a_root must have shape ({n}, 3) or (3,) (root acceleration, m/s^2), got {a_root.shape}")
+        a_root = np.ascontiguousarray(np.broadcast_to(a_root, (n, 3)).T)
     blk = PAPER_CHUNK
     for a in range(0, n, blk):
         b = min(n, a + blk)
-        tx[:, :, a:b] = _paper_block(ch, bc, q3[:, a:b], h, eps)
+        tx[:, :, a:b] = _paper_block(ch, bc, q3[:, a:b], h, eps, None if a_root is None else a_root[:, a:b])
     return _result(tx, "paper", h)
 
 
-def _paper_block(ch, body_c, q3, h, eps):
+def _paper_block(ch, body_c, q3, h, eps, a_root=None):
     """(2, 12, N) PAPER-ordered [tau_in, tau_g] by the recipe of Secs. 5.1-5.2, one block.
 
     ``q3`` (3, N, 12): q(t - h), q(t), q(t + h), paper order.
@@ -744,6 +752,8 @@ def _paper_block(ch, body_c, q3, h, eps):
     G = ob + np.einsum("klrn,kl->rkn", R, c_loc)
     Rm, Rp = Rpm[..., 0, :], Rpm[..., 1, :]
     aG = (Gpm[:, :, 1] - 2.0 * G + Gpm[:, :, 0]) / h**2                 # Sec. 5.1
+    if a_root is not None:                                              # the hip's own acceleration
+        aG = aG + a_root[:, None, :]
     # X R^T with X, R in columns: (X R^T)_ij = sum_l X[l, i] R[l, j]
     om = _vee(np.einsum("klin,kljn->ijkn", Rp - Rm, R)) / (2.0 * h)
     al = _vee(np.einsum("klin,kljn->ijkn", Rp - 2.0 * R + Rm, R)) / h**2

@@ -18,56 +18,70 @@ Units: m, s. Times may be any shape; outputs have the shape of ``t`` (``a_root``
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from servelib.errors import InputError, as_finite_array, check_range
-from servelib.kinematics import ChainModel, load_chain
+from servelib.kinematics import ChainModel, ChainState, load_chain
 
 
 @dataclass(frozen=True)
 class HipDrive:
-    """A prescribed vertical hip motion from ``h_start`` (t = 0) to ``h_impact`` (t = T), m."""
+    """A prescribed vertical hip motion from ``h_start`` (t = 0) to ``h_impact`` (t = T), m; the
+    duration ``T`` (s) is the swing's, passed to each method."""
 
     h_start: float
     h_impact: float
-    T: float
 
     def __post_init__(self):
-        check_range("T", self.T, 0.0, None, "s", lo_open=True)
         for name in ("h_start", "h_impact"):
             check_range(name, getattr(self, name), 0.0, 3.0, "m", lo_open=True)
 
-    def height(self, t):
-        """``(h, h', h'')`` at times ``t`` (s): m, m/s, m/s^2; constant outside ``[0, T]``."""
+    def height(self, t, T: float):
+        """``(h, h', h'')`` at times ``t`` (s) of a swing of duration ``T`` (s): m, m/s, m/s^2;
+        constant outside ``[0, T]``."""
+        T = check_range("T", T, 0.0, None, "s", lo_open=True)
         t = as_finite_array("t", t)
-        s = np.clip(t / self.T, 0.0, 1.0)
-        inside = (t >= 0.0) & (t <= self.T)
+        s = np.clip(t / T, 0.0, 1.0)
+        inside = (t >= 0.0) & (t <= T)
         dh = self.h_impact - self.h_start
         h = self.h_start + dh * s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
-        hd = np.where(inside, dh / self.T * 30.0 * s**2 * (1.0 - s) ** 2, 0.0)
-        hdd = np.where(inside, dh / self.T**2 * 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s), 0.0)
+        hd = np.where(inside, dh / T * 30.0 * s**2 * (1.0 - s) ** 2, 0.0)
+        hdd = np.where(inside, dh / T**2 * 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s), 0.0)
         return h, hd, hdd
 
-    def a_root(self, t) -> np.ndarray:
+    def a_root(self, t, T: float) -> np.ndarray:
         """World acceleration of the root (hip), ``t.shape + (3,)``, m/s^2: ``(0, 0, h'')``."""
-        _, _, hdd = self.height(t)
-        out = np.zeros(np.shape(hdd) + (3,))
-        out[..., 2] = hdd
-        return out
+        return _vertical(self.height(t, T)[2])
 
-    def shift(self, t) -> np.ndarray:
+    def shift(self, t, T: float) -> np.ndarray:
         """Vertical offset of every chain point from the impact posture, ``t.shape + (3,)``, m."""
-        h, _, _ = self.height(t)
-        out = np.zeros(np.shape(h) + (3,))
-        out[..., 2] = h - self.h_impact
-        return out
+        return _vertical(self.height(t, T)[0] - self.h_impact)
+
+    def velocity(self, t, T: float) -> np.ndarray:
+        """World velocity of the hip, ``t.shape + (3,)``, m/s: ``(0, 0, h')``."""
+        return _vertical(self.height(t, T)[1])
+
+    def as_dict(self, T: float) -> dict:
+        """JSON-ready summary: start and impact heights (m), rise (m), peak speed (m/s) and peak
+        upward acceleration (m/s^2) of the drive over a swing of duration ``T``."""
+        dh = self.h_impact - self.h_start
+        return {"profile": "min_jerk", "h_start_m": self.h_start, "h_impact_m": self.h_impact, "rise_m": dh,
+                "peak_speed_m_s": 15.0 / 8.0 * dh / T, "peak_acceleration_m_s2": 10.0 / np.sqrt(3.0) * dh / T**2}
+
+
+def _vertical(z):
+    out = np.zeros(np.shape(z) + (3,))
+    out[..., 2] = z
+    return out
 
 
 def knee_bend_drop(model: ChainModel) -> float | None:
     """How far the trophy knee bend lowers the hip below standing, m, or ``None`` when the chain
-    has no ``[hip_drive]``: ``(L_thigh + L_shank)(1 - cos(kappa / 2))``."""
+    has no ``[hip_drive]``: ``(L_thigh + L_shank)(1 - cos(kappa / 2))``, the legs scaled with the
+    player (the model's standing hip height over the chain file's)."""
     spec = load_chain(model.name)
     if "hip_drive.knee_flexion" not in spec:
         return None
@@ -75,18 +89,34 @@ def knee_bend_drop(model: ChainModel) -> float | None:
     legs = spec.number("hip_drive.thigh", "m", 0.0, 1.0, lo_open=True) + \
         spec.number("hip_drive.shank", "m", 0.0, 1.0, lo_open=True)
     spec.string("hip_drive.profile", ("min_jerk",))
-    return float(legs * (1.0 - np.cos(0.5 * kappa)))
+    scale = _standing(model) / spec.number("lengths.hip_height", "m", 0.0, 2.5, lo_open=True)
+    return float(legs * scale * (1.0 - np.cos(0.5 * kappa)))
 
 
-def hip_drive(model: ChainModel, h_standing: float, h_impact: float, T: float,
-              length_scale: float = 1.0) -> HipDrive | None:
-    """The hip drive of ``model`` for a swing of duration ``T`` (s) ending with the hip at
-    ``h_impact`` (m), from the knee bend below ``h_standing`` (m); ``None`` when the chain has no
-    ``[hip_drive]``. ``length_scale`` scales the leg lengths with the player's stature."""
+def _standing(model: ChainModel) -> float:
+    return float(model.r_hip_B[2] if model.standing_hip is None else model.standing_hip)
+
+
+def drive_for(model: ChainModel) -> HipDrive | None:
+    """The hip drive of ``model``, a chain at its impact posture's hip (``r_hip_B``, e.g.
+    :func:`servelib.ik.model_at_hip`) with its player's ``standing_hip``; ``None`` when the chain
+    has no ``[hip_drive]``. The drive starts ``knee_bend_drop`` below standing."""
     drop = knee_bend_drop(model)
     if drop is None:
         return None
+    h_standing, h_impact = _standing(model), float(model.r_hip_B[2])
     if h_impact < h_standing - 1e-9:
         raise InputError(f"h_impact = {h_impact:.3f} m is below the standing hip height {h_standing:.3f} m: "
                          "the hip drive lifts the hip from the knee bend, it does not crouch")
-    return HipDrive(h_start=h_standing - drop * length_scale, h_impact=float(h_impact), T=float(T))
+    return HipDrive(h_start=h_standing - drop, h_impact=h_impact)
+
+
+def shifted_state(state: ChainState, drive: HipDrive | None, t, T: float) -> ChainState:
+    """``state`` (forward kinematics of samples at times ``t``, batch ``(N,)``) with every point
+    moved by the drive's vertical shift ``h(t) - h_impact``: the posture drawn and recorded where
+    the hip is at each time (rotations and axes unchanged). ``drive`` ``None``: ``state`` itself."""
+    if drive is None:
+        return state
+    d = drive.shift(t, T)
+    return dataclasses.replace(state, o_joint=state.o_joint + d[:, None, :], o_body=state.o_body + d[:, None, :],
+                               r_head_W=state.r_head_W + d)

@@ -165,6 +165,9 @@ class ChainModel:
     head_length : str
         The length (of ``lengths``) from the tip body's origin to the racket-head centre, along
         ``thumb``.
+    standing_hip : float or None
+        The standing hip height of the chain's player, m (``r_hip_B`` may be a posture's hip, e.g.
+        :func:`servelib.ik.model_at_hip`); ``None`` means ``r_hip_B[2]``.
     """
 
     joints: tuple
@@ -180,6 +183,7 @@ class ChainModel:
     chain_order: tuple = CHAIN_ORDER
     body_frame_joint: dict = dataclasses.field(default_factory=lambda: dict(BODY_FRAME_JOINT))
     head_length: str = "racket"
+    standing_hip: float | None = None
 
     @property
     def n_joints(self) -> int:
@@ -270,7 +274,7 @@ class ChainModel:
         hip = src.number(hip_key, "m", 0.0, 2.5, lo_open=True)
         return cls(tuple(joints), _ro(hip * _EZ), fr, L, _ro(palm), _ro(thumb), convention,
                    name=chain, bodies=body_names, points=points, chain_order=order,
-                   body_frame_joint=frame_of, head_length=head_length)
+                   body_frame_joint=frame_of, head_length=head_length, standing_hip=hip)
 
 
 def load_chain(name: str) -> DataFile:

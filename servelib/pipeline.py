@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from servelib import aero, dynamics, ik, laws, trajectory
+from servelib import aero, dynamics, hipdrive, ik, laws, trajectory
 from servelib.errors import InputError, ServelibError
 from servelib.kinematics import ChainModel, ChainState, forward_kinematics, head_jacobian, to_court
 from servelib.params import load
@@ -89,6 +89,9 @@ class ServeResult:
     #: The multiple-shooting forward-dynamics replay of the swing (``servelib.replay.shooting_path``),
     #: or None when :func:`run` was called without ``replay=True``.
     replay: object = None
+    #: The prescribed vertical hip drive of the swing (:mod:`servelib.hipdrive`) on a chain with
+    #: legs, else None (the hip stands still at the IK's height).
+    hip: object = None
 
     @property
     def model(self) -> ChainModel:
@@ -234,7 +237,7 @@ def plan_serve_swing(posture: ik.ServePosture, tp: trajectory.TrajectoryParams, 
     sweep = trajectory.sweep_T(P.model, tp.q_initial, P.ik.q, v, tp.sweep_T, free=tp.free)
     alt = None if law == laws.DEFAULT_LAW else laws.plan(
         law, P.model, tp.q_initial, P.ik.q, v, T, traj=tp,
-        body=body if body is not None else dynamics.BodyParams.from_data(P.model))
+        body=body if body is not None else dynamics.BodyParams.from_data(P.model), hip=hipdrive.drive_for(P.model))
     return choice, swing, sweep, alt
 
 
@@ -244,20 +247,31 @@ def serve_result(launch: aero.ServeLaunch, posture: ik.ServePosture, swing_time:
     """The inverse-dynamics stage of one serve (Sec. 5) on ``cfg.samples`` times over ``[0, T]``:
     the exact virtual-power torques and the paper's finite-difference recipe (step
     ``cfg.recipe_step``) for ``body`` on the posture's chain, along the paper's cubic ``swing`` or,
-    when ``law_result`` is given (a :class:`servelib.laws.LawResult`), along that law's swing."""
+    when ``law_result`` is given (a :class:`servelib.laws.LawResult`), along that law's swing.
+
+    On a chain with a hip drive (:func:`servelib.hipdrive.drive_for`) the torques include the
+    hip's prescribed acceleration, and the chain's points and the racket-head velocity are the
+    world ones (the posture shifted by the hip's height and moving with its speed)."""
     P = posture
     path = (lambda tt, sw=swing: trajectory.evaluate(sw, tt)) if law_result is None else law_result.evaluate
     T = swing.T if law_result is None else law_result.T
+    drive = hipdrive.drive_for(P.model) if law_result is None else law_result.hip
     t = np.linspace(0.0, T, cfg.samples)
     q, qd, qdd = path(t)
+    a_root = None if drive is None else drive.a_root(t, T)
     chain = forward_kinematics(P.model, q)
     v_head = np.einsum("nij,nj->ni", head_jacobian(P.model, chain), qd)
-    tau = dynamics.inverse_dynamics(P.model, body, q, qd, qdd)
-    tau_paper = dynamics.inverse_dynamics_paper(P.model, body, lambda tt: path(tt)[0], t, h=cfg.recipe_step)
+    if drive is not None:
+        v_head = v_head + drive.velocity(t, T)
+        chain = hipdrive.shifted_state(chain, drive, t, T)
+    tau = dynamics.inverse_dynamics(P.model, body, q, qd, qdd, a_root)
+    tau_paper = dynamics.inverse_dynamics_paper(P.model, body, lambda tt: path(tt)[0], t, h=cfg.recipe_step,
+                                                a_root=a_root)
     return ServeResult(serve=launch.serve, mode=launch.mode, launch=launch, posture=P, swing_time=swing_time,
                        sweep=sweep, swing=swing, t=t, s=t / T, q=q, qd=qd, qdd=qdd,
                        chain=chain, v_head=v_head, torques=tau, torques_paper=tau_paper, body=body,
-                       law=laws.DEFAULT_LAW if law_result is None else law_result.law, law_result=law_result)
+                       law=laws.DEFAULT_LAW if law_result is None else law_result.law, law_result=law_result,
+                       hip=drive)
 
 
 def _list(a):
@@ -330,7 +344,7 @@ def serve_entry(r: ServeResult, launch_velocity: dict) -> dict:
         "head_path": head_path_measures(r.chain, r.model),
         "t": _list(r.t), "q": _list(r.q), "tau": _list(r.torques.tau),
         "tau_in": _list(r.torques.tau_in), "tau_g": _list(r.torques.tau_g),
-    }
+    } | ({} if r.hip is None else {"hip_drive": r.hip.as_dict(float(r.t[-1]))})
 
 
 def results_dict(res: PipelineResult, provenance: dict | None = None) -> dict:

@@ -727,11 +727,22 @@ def summary_line(d: Design) -> str:
     peak = np.max(np.abs(r.torques.tau), axis=0)
     b = to_paper_frame(r.launch.flight.bounce_point[:2], req.player)
     net = r.launch.judgement.net_clearance
-    return (f"{d.what} ({req.player.height:.2f} m, {req.player.mass:.0f} kg, {req.player.sex}, "
+    head = (f"{d.what} ({req.player.height:.2f} m, {req.player.mass:.0f} kg, {req.player.sex}, "
             f"{req.player.hand}-handed, {req.court} court): bounces at {_fmt_point(b)} m, clears the net by "
-            f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s, hip {r.posture.ik.hip_height:.2f} m, racket head "
-            f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; peak |tau| theta6 {peak[5]:.1f}, "
-            f"theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m")
+            f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s, "
+            f"hip {r.posture.ik.hip_height:.2f} m, racket head "
+            f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; ")
+    if r.model.name == DEFAULT_CHAIN:
+        return head + f"peak |tau| theta6 {peak[5]:.1f}, theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m"
+    from servelib import anatomy
+
+    m = anatomy.anatomical_moments(r.model, r.body, r.q, r.qd, r.qdd,
+                                   None if r.hip is None else r.hip.a_root(r.t, float(r.t[-1])))
+    parts = [f"{name.replace('_', ' ')} {float(np.max(np.abs(v))):.1f}"
+             for name, v in (("shoulder_internal_rotation", m.shoulder_internal_rotation),
+                             ("elbow_varus", m.elbow_varus)) if v is not None]
+    rise = "" if r.hip is None else f", hip drive {r.hip.h_impact - r.hip.h_start:.2f} m"
+    return head + f"peak moments {', '.join(parts)} N m{rise}"
 
 
 def main_progress(line: str) -> None:

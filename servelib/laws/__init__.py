@@ -19,6 +19,8 @@ rule of ``data/trajectory.toml``; the others: the least own cost on the ``data/l
 
 from __future__ import annotations
 
+import dataclasses
+
 from servelib.errors import InputError
 from servelib.laws import effort, min_jerk, paper, torque
 from servelib.laws.common import LawResult, LawSettings, torque_integral
@@ -33,7 +35,7 @@ __all__ = ["LAWS", "DEFAULT_LAW", "LawResult", "LawSettings", "plan", "torque_in
 
 
 def plan(law: str, model, q_initial, q_final, v_target, T=None, *, settings: LawSettings | None = None,
-         traj: TrajectoryParams | None = None, body=None, **options) -> LawResult:
+         traj: TrajectoryParams | None = None, body=None, hip=None, **options) -> LawResult:
     """Plan the swing ``q_initial -> q_final`` (rad, (12,)) reaching ``v_target`` (m/s) at impact.
 
     Parameters
@@ -50,6 +52,10 @@ def plan(law: str, model, q_initial, q_final, v_target, T=None, *, settings: Law
         Free mask (and, for ``paper``, the cubic's settings); default ``TrajectoryParams.from_data()``.
     body : BodyParams, optional
         Mass properties for ``effort``, ``torque`` (default from ``data/body.toml``).
+    hip : HipDrive, optional
+        The chain's prescribed vertical hip drive (:func:`servelib.hipdrive.drive_for`): the
+        ``torque`` law minimises the torques that include its acceleration, and the result carries
+        it (:attr:`LawResult.hip`) for every later torque. ``None``: a still hip.
     options
         Law-specific keywords (``segments``, ``cross_check``, ``final_acceleration``).
     """
@@ -58,4 +64,7 @@ def plan(law: str, model, q_initial, q_final, v_target, T=None, *, settings: Law
     if traj is None:
         traj = TrajectoryParams.for_model(model) if isinstance(model, ChainModel) else TrajectoryParams.from_data()
     settings = settings if settings is not None else LawSettings.from_data(model, traj=traj)
-    return LAWS[law](model, q_initial, q_final, v_target, T, settings=settings, traj=traj, body=body, **options)
+    if hip is not None:
+        options["hip"] = hip
+    res = LAWS[law](model, q_initial, q_final, v_target, T, settings=settings, traj=traj, body=body, **options)
+    return res if hip is None else dataclasses.replace(res, hip=hip)

@@ -252,6 +252,9 @@ class LawResult:
         Law-specific extras (cross-check agreement, step norms, T grid costs, ...).
     extrapolation : float
         :meth:`evaluate` accepts ``t`` in ``[-extrapolation, T + extrapolation]``, s.
+    hip : HipDrive or None
+        The chain's prescribed vertical hip drive over this swing (:mod:`servelib.hipdrive`), whose
+        acceleration every torque of the swing includes (:meth:`a_root`); ``None``: a still hip.
     """
 
     law: str
@@ -271,6 +274,12 @@ class LawResult:
     info: dict
     extrapolation: float
     _eval: object = field(repr=False, default=None)
+    hip: object = None
+
+    def a_root(self, t):
+        """The prescribed root (hip) acceleration at times ``t`` (``(N, 3)``, m/s^2) of a chain
+        with a hip drive (:mod:`servelib.hipdrive`, ``hip``), else ``None``."""
+        return None if self.hip is None else self.hip.a_root(np.atleast_1d(t), self.T)
 
     def evaluate(self, t):
         """``(q, qd, qdd)`` at times ``t`` (s, scalar or 1-D), each ``(N, 12)`` in rad, rad/s, rad/s^2."""
@@ -690,7 +699,7 @@ def torque_integral(model: ChainModel, body: dynamics.BodyParams, result: LawRes
         raise InputError(f"n must be an odd number of samples >= 3, got {n}")
     t = np.linspace(0.0, result.T, n)
     q, qd, qdd = result.evaluate(t)
-    tau = dynamics.inverse_dynamics(model, body, q, qd, qdd).tau
+    tau = dynamics.inverse_dynamics(model, body, q, qd, qdd, result.a_root(t)).tau
     f = np.sum(np.asarray(W) * tau**2, axis=-1)
     h = result.T / (n - 1)
     val = h / 3.0 * (f[0] + f[-1] + 4.0 * f[1:-1:2].sum() + 2.0 * f[2:-1:2].sum())

@@ -219,9 +219,9 @@ def law_comparison(model: ChainModel, body: dynamics.BodyParams, result: LawResu
         raise InputError(f"samples must be >= 3, got {samples}")
     t = np.linspace(0.0, result.T, int(samples))
     q, qd, qdd = result.evaluate(t)
-    tau = dynamics.inverse_dynamics(model, body, q, qd, qdd)
+    tau = dynamics.inverse_dynamics(model, body, q, qd, qdd, result.a_root(t))
     st = forward_kinematics(model, q)
-    mom = anatomy.anatomical_moments(model, body, q, qd, qdd)
+    mom = anatomy.anatomical_moments(model, body, q, qd, qdd, result.a_root(t))
     seq = sequence_of(model)
     w = segment_speeds(model, q, qd, st, seq)
     return LawComparison(law=result.law, t=t, q=q, qd=qd, qdd=qdd, torques=tau, moments=mom, segment_speed=w,

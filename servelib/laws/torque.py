@@ -47,10 +47,11 @@ from servelib.laws.effort import solve_effort
 class _Problem:
     """Quadrature, basis matrices and the linearised residual of one serve at fixed ``T``."""
 
-    def __init__(self, model, body, qp, settings):
+    def __init__(self, model, body, qp, settings, hip=None, T=None):
         self.model, self.body, self.qp, self.s = model, body, qp, settings
         t, w = qp.spline.quadrature(settings.gauss_points)
         self.t, self.w = t, w
+        self.a = None if hip is None else hip.a_root(t, T)             # the hip drive's acceleration
         self.Bc = [qp.spline.basis(t, k) for k in range(3)]          # on the control points
         self.B = [B @ qp.E for B in self.Bc]                           # on the interior ones
         self.idx = np.flatnonzero(qp.free)
@@ -62,7 +63,7 @@ class _Problem:
 
     def residual(self, x):
         q, qd, qdd = self.states(x)
-        tau = dynamics.inverse_dynamics(self.model, self.body, q, qd, qdd).tau
+        tau = dynamics.inverse_dynamics(self.model, self.body, q, qd, qdd, self.a).tau
         return (self.sw * tau).ravel()
 
     def linearise(self, x):
@@ -83,8 +84,9 @@ class _Problem:
         Q[:, 1 + 2 * nf:1 + 3 * nf] -= hq * E
         V[:, 1 + 3 * nf:1 + 4 * nf] += hv * E
         V[:, 1 + 4 * nf:] -= hv * E
+        a = None if self.a is None else np.repeat(self.a, 1 + 5 * nf, axis=0)
         tau = dynamics.inverse_dynamics(self.model, self.body, Q.reshape(-1, NJ), V.reshape(-1, NJ),
-                                        A.reshape(-1, NJ)).tau.reshape(K, 1 + 5 * nf, NJ)
+                                        A.reshape(-1, NJ), a).tau.reshape(K, 1 + 5 * nf, NJ)
         t0 = tau[:, 0]
         dM = tau[:, 1:1 + nf] - t0[:, None]                                          # (K, nf, 12)
         dQ = (tau[:, 1 + nf:1 + 2 * nf] - tau[:, 1 + 2 * nf:1 + 3 * nf]) / (2 * hq)
@@ -97,12 +99,12 @@ class _Problem:
         return (self.sw * t0).ravel(), R
 
 
-def solve_torque(model, body, qI, qF, v, J, free, T, segments, settings, x0=None, warm=True):
+def solve_torque(model, body, qI, qF, v, J, free, T, segments, settings, x0=None, warm=True, hip=None):
     """Gauss-Newton SQP at fixed ``T`` (module docstring). Returns ``(qp, x, cost, info)``."""
     s = settings
     qp, xe, cost_e, info_e = solve_effort(model, body, qI, qF, v, J, free, T, segments, s)
     x = xe if x0 is None else np.asarray(x0, float)
-    pr = _Problem(model, body, qp, s)
+    pr = _Problem(model, body, qp, s, hip, T)
     r, R = pr.linearise(x)
     f = float(r @ r)
     box = slice(qp.n_eq, qp.n_eq + qp.n_box)
@@ -184,7 +186,7 @@ def effort_T(model, body, qI, qF, v, J, free, segments, settings) -> float:
     return float(T_grid(settings)[int(np.argmin(costs))])
 
 
-def plan(model, q_initial, q_final, v_target, T=None, *, settings, traj, body=None, segments=None, **_):
+def plan(model, q_initial, q_final, v_target, T=None, *, settings, traj, body=None, segments=None, hip=None, **_):
     """Minimum-torque swing (module docstring); ``T`` (s) or ``None``: by ``data/laws.toml``
     torque.T_rule, the effort law's choice (default) or the least torque cost on the window grid. Cost ``int tau' W tau dt`` (s, W in 1/(N m)^2) by the quadrature."""
     qI, qF, v, J, free = check_inputs(model, q_initial, q_final, v_target, traj.free)
@@ -194,14 +196,14 @@ def plan(model, q_initial, q_final, v_target, T=None, *, settings, traj, body=No
     grid = None
     if T is None and settings.torque_T == "grid":
         Ts = T_grid(settings)
-        sols = [solve_torque(model, body, qI, qF, v, J, free, Tk, segments, settings) for Tk in Ts]
+        sols = [solve_torque(model, body, qI, qF, v, J, free, Tk, segments, settings, hip=hip) for Tk in Ts]
         k = int(np.argmin([c for _, _, c, _ in sols]))
         grid = {"T": Ts, "cost": np.array([c for _, _, c, _ in sols])}
         T, sol = float(Ts[k]), sols[k]
     else:
         if T is None:       # the effort law's choice (data/laws.toml torque.T_rule)
             T = effort_T(model, body, qI, qF, v, J, free, segments, settings)
-        sol = solve_torque(model, body, qI, qF, v, J, free, float(T), segments, settings)
+        sol = solve_torque(model, body, qI, qF, v, J, free, float(T), segments, settings, hip=hip)
     qp, x, cost, info = sol
     info["T_grid"] = grid
     info["x"] = x
