@@ -158,7 +158,7 @@ API_CASES = [
      r"masses must be > 0 kg"),
     ("BodyParams triangle inequality", lambda w: dynamics.BodyParams(
         masses=w["b"].masses, com_local=w["b"].com_local, inertia_local=np.array([np.diag([1.0, 1.0, 3.0])] * 5),
-        g=w["b"].g, subject="x"), r"inertia_local\[0\] \(torso\) must be .* triangle inequality"),
+        g=w["b"].g, subject="x"), r"inertia_local\[0\] must be .* triangle inequality"),
     ("paper recipe h < 0", lambda w: dynamics.inverse_dynamics_paper(
         w["m"], w["b"], lambda t: np.zeros((np.size(t), 12)), np.linspace(0, 0.3, 5), h=-1.0),
      r"h = -1 s is outside the allowed range \(0.0, 0.03\] s"),
