@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from servelib import io, ledger, recording, tables, trajectory
+from servelib import io, ledger, pipeline, recording, tables, trajectory
 from servelib.errors import InputError
 from servelib.figures import aero as fig_aero
 from servelib.figures import body as fig_body
@@ -41,8 +41,8 @@ def write_trajectory_figures(res: PipelineResult, out_dir) -> list:
     points, the T sweeps and chosen T (``servelib.figures.trajectory.make_trajectory_figures``)."""
     rs, cfg = res.serves, res.config
     samples = {s: (r.s, r.q) for s, r in rs.items()}
-    snaps = {s: trajectory.snapshots(r.model, r.swing, cfg.snapshot_s) for s, r in rs.items()}
-    paths = {s: trajectory.snapshots(r.model, r.swing, np.linspace(0, 1, cfg.head_path_samples)).state.r_head_W
+    snaps = {s: pipeline.result_snapshots(r, cfg.snapshot_s) for s, r in rs.items()}
+    paths = {s: pipeline.result_snapshots(r, np.linspace(0, 1, cfg.head_path_samples)).state.r_head_W
              for s, r in rs.items()}
     tp = trajectory.TrajectoryParams.from_data()
     return fig_traj.make_trajectory_figures(

@@ -274,6 +274,24 @@ def serve_result(launch: aero.ServeLaunch, posture: ik.ServePosture, swing_time:
                        hip=drive)
 
 
+def result_snapshots(r: ServeResult, s) -> trajectory.Snapshots:
+    """Postures, world forward kinematics and racket-head velocities of the swing ``r`` was computed
+    along (the paper's cubic, or ``r.law_result``'s law) at normalised times ``s`` (1): the
+    kinogram's and the head path's samples. With a hip drive the points move with the hip and the
+    velocities include its speed, as ``r.chain`` and ``r.v_head`` do."""
+    s = np.atleast_1d(np.asarray(s, dtype=float))
+    T = float(r.swing.T if r.law_result is None else r.law_result.T)
+    if r.law_result is None and r.hip is None:
+        return trajectory.snapshots(r.model, r.swing, s)
+    t = s * T
+    q, qd, _ = (trajectory.evaluate(r.swing, t) if r.law_result is None else r.law_result.evaluate(t))
+    st = forward_kinematics(r.model, q)
+    v = np.einsum("kij,kj->ki", head_jacobian(r.model, st), qd)
+    if r.hip is not None:
+        st, v = hipdrive.shifted_state(st, r.hip, t, T), v + r.hip.velocity(t, T)
+    return trajectory.Snapshots(s, q, st, v)
+
+
 def _list(a):
     return None if a is None else np.asarray(a, dtype=float).tolist()
 

@@ -598,6 +598,56 @@ def swing_outside_rom(r: pipeline.ServeResult) -> dict:
     return {f"theta{j + 1}": float(np.rad2deg(over[j])) for j in np.flatnonzero(over > 0)}
 
 
+#: The measured quantities a design is set beside (``data/literature.toml``), with the motion of
+#: ``TrajectoryParams.physiology`` whose speed each is, and the anatomical moment each is.
+LITERATURE_MOMENTS = ("shoulder_internal_rotation", "elbow_varus")
+LITERATURE_SPEEDS = ("elbow_extension", "wrist_flexion", "shoulder_internal_rotation")
+
+
+def literature_comparison(d: Design) -> list:
+    """The design's peaks beside the measured serves: one row per quantity, ``{"quantity", "model",
+    "literature", "unit", "ratio", "band", "within", "source"}``.
+
+    Moments (N m): the peak over the swing of the anatomical moment (:mod:`servelib.anatomy`, with
+    the hip drive's acceleration) beside Elliott, Fleisig, Nicholls & Escamilla 2003's group mean
+    for the player's sex (at maximal external rotation: a comparison of size, not of one instant),
+    band ``data/laws.toml`` plausibility ``ir_low..ir_high`` x the mean; the elbow varus moment only
+    on a chain with an elbow. Speeds (deg/s): the fastest |dq/dt| of the motion's joints
+    (``physiology.joints`` of the chain's inputs) beside Fleisig, Nicholls, Elliott & Escamilla
+    2003's men's means, band 1/f..f with f = plausibility ``speed_factor``.
+    """
+    from servelib import anatomy
+
+    r, sex = d.result, d.request.player.sex
+    lit, goals = load("literature"), load("laws")
+    lo, hi = goals.number("plausibility.ir_low", "1", 0.0, 10.0), goals.number("plausibility.ir_high", "1", 0.0, 10.0)
+    f = goals.number("plausibility.speed_factor", "1", 1.0, 10.0)
+    T = float(r.t[-1])
+    m = anatomy.anatomical_moments(r.model, r.body, r.q, r.qd, r.qdd, None if r.hip is None else r.hip.a_root(r.t, T))
+    rows = []
+    group = "men" if sex == "male" else "women"
+    for name in LITERATURE_MOMENTS:
+        v = getattr(m, name)
+        if v is None:
+            continue
+        ref = lit.number(f"elliott2003.{group}.{name}_moment", "N m")
+        peak = float(np.max(np.abs(v)))
+        rows.append({"quantity": f"{name.replace('_', ' ')} moment", "model": peak, "literature": ref, "unit": "N m",
+                     "ratio": peak / ref, "band": [lo, hi], "within": bool(lo <= peak / ref <= hi),
+                     "source": f"Elliott, Fleisig, Nicholls & Escamilla 2003, {group}"})
+    phys = trajectory.TrajectoryParams.for_model(r.model).physiology or {}
+    for name in LITERATURE_SPEEDS:
+        if name not in phys:
+            continue
+        ref, joints = phys[name]
+        peak = float(np.max(np.abs(r.qd[:, np.asarray(joints) - 1])))
+        rows.append({"quantity": f"{name.replace('_', ' ')} speed", "model": float(np.rad2deg(peak)),
+                     "literature": float(np.rad2deg(ref)), "unit": "deg/s", "ratio": peak / ref,
+                     "band": [1.0 / f, f], "within": bool(1.0 / f <= peak / ref <= f),
+                     "source": "Fleisig, Nicholls, Elliott & Escamilla 2003, men"})
+    return rows
+
+
 def results(d: Design, provenance: dict | None = None) -> dict:
     """``results.json`` of a design: ``{"mode": "design", "frame", "request", "player",
     "bounce_point_court", "serves": {name: <reproduce's per-serve entry>}}`` (``paper/README.md``).
@@ -615,6 +665,7 @@ def results(d: Design, provenance: dict | None = None) -> dict:
                                                       "masses": r.body.masses.tolist()},
            "bounce_point_court": to_paper_frame(r.launch.flight.bounce_point[:2], d.request.player).tolist(),
            "swing_outside_rom_deg": swing_outside_rom(r),
+           "literature_comparison": literature_comparison(d),
            "serves": {d.request.name: entry}}
     if provenance is not None:
         out["provenance"] = provenance
@@ -636,8 +687,8 @@ def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("pn
 
     r, k = d.result, d.request.kind
     cfg = pipeline.PipelineConfig.from_data()
-    snaps = {k: trajectory.snapshots(r.model, r.swing, cfg.snapshot_s)}
-    paths = {k: trajectory.snapshots(r.model, r.swing, np.linspace(0, 1, cfg.head_path_samples)).state.r_head_W}
+    snaps = {k: pipeline.result_snapshots(r, cfg.snapshot_s)}
+    paths = {k: pipeline.result_snapshots(r, np.linspace(0, 1, cfg.head_path_samples)).state.r_head_W}
     tp = trajectory.TrajectoryParams.from_data()
     model = None if r.model.name == DEFAULT_CHAIN else r.model   # the paper's chain: the paper's figures
     figs = fig_traj.trajectory_figures({k: (r.s, r.q)}, snaps, {k: r.sweep}, {k: r.swing.T},
