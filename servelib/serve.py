@@ -589,13 +589,16 @@ def solve(req: ServeRequest, *, progress=None) -> Design:
 
 
 def swing_outside_rom(r: pipeline.ServeResult) -> dict:
-    """How far the swing leaves the ranges of motion of ``data/ik.toml`` (deg): ``{"theta<j>":
-    largest excess}`` for the joints that leave them. The IK keeps the impact posture inside and
+    """How far the swing leaves the ranges of motion of the chain's inputs (deg): ``{"theta<j>":
+    largest excess}`` for the joints that leave them by more than the laws' limit tolerance
+    (``servelib.laws.common.LIMIT_ATOL``, rad). The IK keeps the impact posture inside and
     the preparation posture lies inside; the cubic law of Sec. 4 constrains only its ends, so the
     path between may leave them (reported, not refused)."""
+    from servelib.laws.common import LIMIT_ATOL
+
     p = ik.IKParams.for_model(r.model)
     over = np.maximum(np.max(r.q - p.upper, axis=0), np.max(p.lower - r.q, axis=0))
-    return {f"theta{j + 1}": float(np.rad2deg(over[j])) for j in np.flatnonzero(over > 0)}
+    return {f"theta{j + 1}": float(np.rad2deg(over[j])) for j in np.flatnonzero(over > LIMIT_ATOL)}
 
 
 #: The measured quantities a design is set beside (``data/literature.toml``), with the motion of
