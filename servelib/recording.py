@@ -564,7 +564,17 @@ def _log_body(rec, base: str, chain: ChainState, idx: list, rgba, radius_scale: 
 
 def _stand_in(d: ServeRecordingData) -> list[dict]:
     """Pelvis and legs from the hip down to the ground below it (body frame), as capsules."""
-    hip = np.asarray(d.chain.o_body[0, 0])
+    return _stand_in_at(np.asarray(d.chain.o_body[0, 0]))
+
+
+def _hip_moves(d: ServeRecordingData) -> bool:
+    """Whether the hip rises or falls over the swing (a chain with a hip drive)."""
+    z = np.asarray(d.chain.o_body[:, 0, 2])
+    return bool(np.ptp(z) > 1e-9)
+
+
+def _stand_in_at(hip) -> list[dict]:
+    """:func:`_stand_in` for the hip at ``hip`` (body frame, m)."""
     ground = np.array([hip[0], hip[1], 0.0])
     w, f = STAND_IN["pelvis_half_width"], STAND_IN["foot_half_spread"]
     rl = STAND_IN["leg_radius"]
@@ -585,10 +595,20 @@ def _log_serve(rec, name: str, d: ServeRecordingData, face_half: RacketFace, lon
     p = d.points_C()
     base = f"world/{name}"
     rec.log(f"{base}/body", rr.Transform3D(translation=d.server_position), static=True, **s)
-    rec.log(f"{base}/body/stand_in", rr.Capsules3D(**_capsules(_stand_in(d)), colors=[_STAND_IN_RGBA],
-                                                   labels=["pelvis and legs: not modelled"], show_labels=False,
-                                                   fill_mode="solid"),
-            static=True, **s)
+    if not _hip_moves(d):
+        rec.log(f"{base}/body/stand_in", rr.Capsules3D(**_capsules(_stand_in(d)), colors=[_STAND_IN_RGBA],
+                                                       labels=["pelvis and legs: not modelled"], show_labels=False,
+                                                       fill_mode="solid"),
+                static=True, **s)
+    else:  # the legs drive the hip up: the stand-in follows it, sample by sample
+        rec.log(f"{base}/body/stand_in", rr.Capsules3D.from_fields(
+            colors=[_STAND_IN_RGBA], labels=["pelvis and legs: not modelled"], show_labels=False,
+            fill_mode="solid"), static=True, **s)
+        caps = [c for h in np.asarray(d.chain.o_body[:, 0]) for c in _stand_in_at(h)]
+        per = len(caps) // n
+        geom = _capsules(caps)
+        rec.send_columns(f"{base}/body/stand_in", indexes=idx,
+                         columns=rr.Capsules3D.columns(**geom).partition([per] * n), **s)
     hold = -longest if longest is not None and longest > d.T else None
     lay = d.layout
     _log_body(rec, f"{base}/body", d.chain, idx, (*rgb, 255), 1.0, face_half, face=True, hold=hold, layout=lay)
@@ -747,8 +767,11 @@ def how_to_read(serves: list[str], data: dict) -> str:
         "impact to landing, its whole path shown from impact on.", "",
         "## 3-D views",
         bodies,
-        "- **Pelvis and legs (grey) are a stand-in, not modelled**: the chain starts at the hip, which stays "
-        "fixed; they are drawn from the hip down to the ground below it so the body stands on the court.",
+        ("- **Pelvis and legs (grey) are a stand-in, not modelled**: the chain starts at the hip, which the "
+         "legs drive up from the trophy knee bend to the impact posture's height (a prescribed hip drive); they "
+         "are drawn from the hip down to the ground below it." if any(_hip_moves(x) for x in data.values()) else
+         "- **Pelvis and legs (grey) are a stand-in, not modelled**: the chain starts at the hip, which stays "
+         "fixed; they are drawn from the hip down to the ground below it so the body stands on the court."),
         "- The racket: shaft, face outline and translucent string bed; arrows: the face normal n (Eq. 9) and "
         "the head velocity v (Eq. 11). The thin line is the head's path.",
         "- The ball is drawn at its size; at contact one radius in front of the strings (the model puts the "

@@ -11,6 +11,7 @@ forward kinematics' frames and whose lengths are the segment lengths.
 
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -287,3 +288,31 @@ def test_recording_refuses_mixed_chains_and_a_missing_model():
 def test_table1_is_the_paper_chains_only():
     with pytest.raises(InputError, match="paper12"):
         tables.table1_frame({"flat": SimpleNamespace(model=MODEL, mode="physics")})
+
+
+def test_stand_in_follows_the_hip_drive(tmp_path):
+    """A chain with a hip drive: the pelvis-and-legs stand-in is logged per sample, its pelvis at the
+    hip of the forward kinematics (shifted by the drive) and its feet on the ground."""
+    from servelib.hipdrive import drive_for, shifted_state
+    from servelib.ik import model_at_hip
+
+    d = A.recording_data(1.0)
+    model = model_at_hip(d.model, float(d.chain.o_body[0, 0, 2]) + 0.3)
+    drive = drive_for(model)
+    T = float(d.t[-1])
+    moved = dataclasses.replace(d, chain=shifted_state(forward_kinematics(model, d.q), drive, d.t, T), model=model)
+    files = recording.write_recordings({"flat": moved}, tmp_path, mode="physics", table1_md="request",
+                                       params={}, provenance=PROV)
+    store = RrdReader(next(f for f in files if f.name == "serve_flat.rrd")).store()
+    trans = _series(store, "/world/flat/body/stand_in", "Capsules3D:translations")
+    lengths = _series(store, "/world/flat/body/stand_in", "Capsules3D:lengths")
+    hip = np.asarray(moved.chain.o_body[:, 0])
+    assert len(trans) == len(d.t)
+    w = recording.STAND_IN["pelvis_half_width"]
+    for k in (0, len(d.t) // 2, len(d.t) - 1):
+        pelvis = np.asarray(trans[k][0])
+        assert np.allclose(pelvis, hip[k] - [w, 0, 0], atol=1e-6)          # float32 in the recording
+        leg_z = np.asarray(trans[k][1])[2]
+        assert leg_z == pytest.approx(recording.STAND_IN["leg_radius"], abs=1e-6)   # feet on the ground
+        assert lengths[k][1] == pytest.approx(np.linalg.norm(hip[k] + [-w, 0, 0] - np.asarray(trans[k][1])), abs=1e-5)
+    assert hip[0, 2] == pytest.approx(drive.h_start, abs=1e-9) and hip[-1, 2] == pytest.approx(drive.h_impact, abs=1e-9)
