@@ -15,7 +15,9 @@ median time of
 
 with their ratios to the reference and to the goals (0.5 s without figures, 3 s with figures and
 recording per request). Information only: nothing is asserted.
-Run: ``python benchmarks/bench_serve.py [--repeat R]``.
+Run: ``python benchmarks/bench_serve.py [--repeat R] [--chain arm14] [--law torque]`` (a request the
+chain cannot serve, e.g. the kick on arm14 under the torque law's speed caps, is reported and
+skipped).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from pathlib import Path
 
 
 from servelib import pipeline, serve
+from servelib.errors import ServelibError
 from timing import median_time
 
 GOAL_NO_FIGURES = 0.5  # s per request
@@ -49,9 +52,18 @@ REQUESTS = {
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5, help="repetitions per timing (median taken)")
+    ap.add_argument("--chain", default="paper12", help="chain of every request (data/chains/)")
+    ap.add_argument("--law", default="paper", help="trajectory law of every request")
     args = ap.parse_args(argv)
-    reqs = {k: serve.ServeRequest.from_dict(v) for k, v in REQUESTS.items()}
-    serve.solve(next(iter(reqs.values())))  # warm-up: imports, caches, the first OSQP set-up
+    reqs = {}
+    for k, v in REQUESTS.items():
+        req = serve.ServeRequest.from_dict({**v, "model": {"chain": args.chain, "law": args.law}})
+        try:
+            serve.solve(req)  # warm-up: imports, caches, the first OSQP set-up
+        except ServelibError as exc:
+            print(f"{k}: refused on {args.chain} with {args.law}: {exc}")
+            continue
+        reqs[k] = req
     ref = median_time(lambda: pipeline.run("physics", ("flat",)), args.repeat)
     print(f"reference pipeline.run('physics', ('flat',)): {ref * 1e3:.0f} ms (1x)")
     rows = []
@@ -63,7 +75,8 @@ def main(argv=None):
             t_fig = median_time(lambda: serve.design(req, out), max(1, args.repeat // 2))
             rows.append((name, t_solve, t_nofig, t_fig))
         cmd = [sys.executable, "-m", "servelib.cli", "serve", "--out", str(Path(tmp) / "cli"), "--speed", "60",
-               "--target", "T", "--height", "2.0", "--mass", "90", "--no-figures", "--no-recording"]
+               "--target", "T", "--height", "2.0", "--mass", "90", "--no-figures", "--no-recording",
+               "--chain", args.chain, "--law", args.law]
         env = dict(os.environ)
         t_cli = median_time(lambda: subprocess.run(cmd, check=True, capture_output=True, env=env), args.repeat)
     print(f"{'request':38s} {'solve':>9s} {'no figures':>11s} {'figures+rrd':>12s}   ratios to the reference / goal")
