@@ -746,7 +746,8 @@ def design(request: ServeRequest, out, *, figures: bool = True, recording: bool 
            progress=None) -> Design:
     """Solve ``request`` and publish its artifacts into ``out`` as one transaction
     (:class:`servelib.io.Publisher`): ``results.json``, ``figures/`` (``Angle7To10``,
-    ``<kind>Serve3D``, ``torque7..10``; with ``figures``) and ``serve.rrd`` (with
+    ``<kind>Serve3D``, ``torque7..10``; on another chain ``jointAngles``, ``<kind>Serve3D``,
+    ``jointTorques``; with ``figures``) and ``serve.rrd`` (with
     ``recording``; PNG figures, and PDF too with ``pdf``). An impossible request raises before
     anything is written."""
     from servelib import io

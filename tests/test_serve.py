@@ -395,3 +395,23 @@ def test_request_errors_are_servelib_errors():
     with pytest.raises(ServelibError):
         body.Player(height=1.8, mass=70, hand="ambidextrous")
     assert load("serve").array("request.T", "s", (2,)).tolist() == [0.15, 0.6]
+
+
+def test_package_level_design_takes_a_request_a_dict_or_a_toml_path(tmp_path):
+    """servelib.design is servelib.serve.design for any spelling of the request: the three give the
+    same impact posture, and a request of another type is refused before anything is written."""
+    import servelib
+    from servelib.errors import InputError
+
+    tables = {"ball": {"speed": 50}, "aim": {"target": "T"}, "player": {"height": 1.9, "mass": 85}}
+    toml = tmp_path / "req.toml"
+    toml.write_text('[ball]\nspeed = 50\n[aim]\ntarget = "T"\n[player]\nheight = 1.9\nmass = 85\n')
+    a = servelib.design(tables, tmp_path / "a", figures=False, recording=False)
+    b = servelib.design(str(toml), tmp_path / "b", figures=False, recording=False)
+    c = serve.design(serve.ServeRequest.from_dict(tables), tmp_path / "c", figures=False, recording=False)
+    assert np.array_equal(a.result.posture.ik.q, c.result.posture.ik.q)
+    assert np.array_equal(b.result.posture.ik.q, c.result.posture.ik.q)
+    assert (tmp_path / "a" / "results.json").is_file()
+    with pytest.raises(InputError, match="request must be a ServeRequest, a dict of request tables or a TOML path"):
+        servelib.design(42, tmp_path / "d")
+    assert not (tmp_path / "d").exists()
