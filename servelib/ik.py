@@ -210,15 +210,7 @@ class IKParams:
             hip_lower=d.number("hip.lower", "m", 0.0, 3.0, lo_open=True),
             hip_upper=d.number("hip.upper", "m", 0.0, 3.0, lo_open=True),
             hip_weight=d.number("hip.weight", "1/m^2", 0.0, 1e6),
-            tol_normal=d.number("tolerance.normal", "1", 0.0, 1.0),
-            tol_position=d.number("tolerance.position", "m", 0.0, 1.0),
-            ftol=d.number("tolerance.slsqp_ftol", "1", 0.0, 1.0),
-            maxiter=d.integer("tolerance.slsqp_maxiter", "1", 1, 100_000),
-            tol_active=d.number("tolerance.active", "rad", 0.0, 1.0),
-            tol_active_hip=d.number("tolerance.active_hip", "m", 0.0, 1.0),
-            n_starts=d.integer("starts.count", "1", 1, 1000),
-            start_spread=np.deg2rad(d.number("starts.spread", "deg", 0.0, 180.0)),
-            seed=d.integer("starts.seed", "1", 0, 2**32 - 1),
+            **_numerical_settings(d),
         )
         kw.update(overrides)
         return cls(**kw)
@@ -228,9 +220,8 @@ class IKParams:
         """The IK settings of ``model``'s chain: :meth:`from_data` for a chain whose per-joint inputs
         are the paper's (``chain.inputs = "paper"``, ``paper12``: bit for bit the same), else the
         chain file's ``[limits]``, ``[ik]`` and ``[ik.hip]`` (the hip bounds relative to the
-        model's standing hip height ``model.r_hip_B[2]``, so a scaled player's chain gets scaled
-        bounds: pass the chain standing, as ``ChainModel.from_data`` or ``servelib.body.player_model``
-        build it, not a posture's :func:`model_at_hip`) with the numerical settings of
+        model's standing hip height ``model.standing_hip``, so a scaled player's chain gets scaled
+        bounds; ``r_hip_B[2]`` for a model without one) with the numerical settings of
         ``data/ik.toml`` ([tolerance], [starts])."""
         spec = load_chain(model.name)
         if spec.string("chain.inputs", ("paper", "chain")) == "paper":
@@ -239,7 +230,7 @@ class IKParams:
         n = model.n_joints
         fx = spec.entries["ik.fixed"].value if "ik.fixed" in spec else []
         nfx = len(fx) if isinstance(fx, list) else 0
-        h0 = float(model.r_hip_B[2])
+        h0 = float(model.r_hip_B[2] if model.standing_hip is None else model.standing_hip)
         kw = dict(
             convention=model.convention,
             q_ref=np.deg2rad(spec.array("ik.reference", "deg", (n,), -360, 360)),
@@ -251,18 +242,25 @@ class IKParams:
             hip_lower=h0 + spec.number("ik.hip.lower_above_standing", "m", -1.0, 1.0),
             hip_upper=h0 + spec.number("ik.hip.upper_above_standing", "m", -1.0, 1.0),
             hip_weight=spec.number("ik.hip.weight", "1/m^2", 0.0, 1e6),
-            tol_normal=d.number("tolerance.normal", "1", 0.0, 1.0),
-            tol_position=d.number("tolerance.position", "m", 0.0, 1.0),
-            ftol=d.number("tolerance.slsqp_ftol", "1", 0.0, 1.0),
-            maxiter=d.integer("tolerance.slsqp_maxiter", "1", 1, 100_000),
-            tol_active=d.number("tolerance.active", "rad", 0.0, 1.0),
-            tol_active_hip=d.number("tolerance.active_hip", "m", 0.0, 1.0),
-            n_starts=d.integer("starts.count", "1", 1, 1000),
-            start_spread=np.deg2rad(d.number("starts.spread", "deg", 0.0, 180.0)),
-            seed=d.integer("starts.seed", "1", 0, 2**32 - 1),
+            **_numerical_settings(d),
         )
         kw.update(overrides)
         return cls(**kw)
+
+
+def _numerical_settings(d) -> dict:
+    """The solver settings of ``data/ik.toml`` ([tolerance], [starts]) shared by every chain."""
+    return dict(
+        tol_normal=d.number("tolerance.normal", "1", 0.0, 1.0),
+        tol_position=d.number("tolerance.position", "m", 0.0, 1.0),
+        ftol=d.number("tolerance.slsqp_ftol", "1", 0.0, 1.0),
+        maxiter=d.integer("tolerance.slsqp_maxiter", "1", 1, 100_000),
+        tol_active=d.number("tolerance.active", "rad", 0.0, 1.0),
+        tol_active_hip=d.number("tolerance.active_hip", "m", 0.0, 1.0),
+        n_starts=d.integer("starts.count", "1", 1, 1000),
+        start_spread=np.deg2rad(d.number("starts.spread", "deg", 0.0, 180.0)),
+        seed=d.integer("starts.seed", "1", 0, 2**32 - 1),
+    )
 
 
 def chain_inputs(model: ChainModel) -> str:
