@@ -54,7 +54,7 @@ from servelib.dynamics import BodyParams
 from servelib.errors import InputError
 from servelib.io import atomic_write_text
 from servelib.kinematics import ChainModel
-from servelib.urdf import (chain_header, check_body, check_output_file, is_paper_chain, joint_name,
+from servelib.urdf import (chain_header, check_body, check_output_file, finish_mapping, is_paper_chain, joint_name,
                            mapping_path, placed_serve)
 
 #: Radius (m) of the capsules drawn for each body. Drawing only: no contact, no mass.
@@ -218,15 +218,8 @@ def joint_mapping(model: ChainModel, body: BodyParams | None = None, placement: 
         joints = [{"joint": n, "label": lab, "mujoco_joint": joint_name(n, model), "address": order.index(n),
                    "sign": 1, "offset": 0.0, "ref": float(refs.get(n, 0.0))}
                   for n, lab in zip(range(1, len(order) + 1), model.labels)]
-    out.update({"convention": model.convention,
-                "root": f"fixed: the world body is the body-frame origin; {root} sits at the hip r_hip_B",
-                "r_hip_B": [float(v) for v in model.r_hip_B],
-                "joints": joints})
-    if body is not None:
-        out["gravity"] = [float(v) for v in body.g]
-    if placement is not None:
-        out["placement"] = placement
-    return out
+    return finish_mapping(out, model, f"fixed: the world body is the body-frame origin; {root} sits at the hip r_hip_B",
+                          joints, body, placement)
 
 
 def write_mjcf(path, convention: str | None = None, serve: str | None = None, mode: str | None = None,

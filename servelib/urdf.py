@@ -201,9 +201,16 @@ def joint_mapping(model: ChainModel, body: BodyParams | None = None, placement: 
         out = {"formula": "q_urdf = sign * q_chain + offset (rad)", "chain": model.name}
         joints = [{"joint": n, "label": lab, "urdf_joint": joint_name(n, model), "sign": 1, "offset": 0.0}
                   for n, lab in zip(range(1, model.n_joints + 1), model.labels)]
-    out.update({"convention": model.convention,
-                "root": f"fixed: link 'ground' is the body-frame origin; joint {root} sits at the hip r_hip_B",
-                "r_hip_B": [float(v) for v in model.r_hip_B],
+    return finish_mapping(out, model, f"fixed: link 'ground' is the body-frame origin; joint {root} sits at the hip "
+                          "r_hip_B", joints, body, placement)
+
+
+def finish_mapping(out: dict, model: ChainModel, root: str, joints: list, body: BodyParams | None,
+                   placement: dict | None) -> dict:
+    """The keys every engine's joint mapping shares, after its own ``formula`` (and ``chain``):
+    ``convention``, ``root`` (how the file fixes the chain's root), ``r_hip_B`` (m), ``joints``,
+    and ``gravity`` (m/s^2) and ``placement`` when given."""
+    out.update({"convention": model.convention, "root": root, "r_hip_B": [float(v) for v in model.r_hip_B],
                 "joints": joints})
     if body is not None:
         out["gravity"] = [float(v) for v in body.g]
