@@ -17,7 +17,6 @@ Run: ``python benchmarks/bench_dynamics.py [--repeat R]``.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import pinocchio as pin
@@ -26,19 +25,8 @@ from servelib import dynamics as dy
 from servelib import kinematics as kin
 from servelib import urdf
 from servelib.params import load
+from timing import median_times
 
-
-def _median_times(fs, repeat):
-    """Median time (s) of each callable in ``fs``, timed in turn within each of ``repeat`` rounds."""
-    ts = [[] for _ in fs]
-    for f in fs:  # warm-up: first-call allocations, caches
-        f()
-    for _ in range(repeat):
-        for f, t in zip(fs, ts):
-            t0 = time.perf_counter()
-            f()
-            t.append(time.perf_counter() - t0)
-    return [float(np.median(t)) for t in ts]
 
 
 def _cubic(T, n):
@@ -92,9 +80,9 @@ def main(argv=None):
     for name, Ts, n in cases:
         q, qd, qdd, q_of_t, t = _cubic(Ts, n)
         rep = max(3, min(args.repeat, int(args.repeat * 3000 / len(q))))
-        times = _median_times([pin_loop(q, qd, qdd), lambda: dy.inverse_dynamics(model, body, q, qd, qdd)], rep)
+        times = median_times([pin_loop(q, qd, qdd), lambda: dy.inverse_dynamics(model, body, q, qd, qdd)], rep)
         if len(Ts) == 1:  # the recipe on its own (its large temporaries would evict the others' caches)
-            times += _median_times([lambda: dy.inverse_dynamics_paper(model, body, q_of_t, t)], rep)
+            times += median_times([lambda: dy.inverse_dynamics_paper(model, body, q_of_t, t)], rep)
         t_pin, t_ex = times[:2]
         line = f"{name:<28}{len(q):>9}{t_pin * 1e3:>14.3f}{t_ex * 1e3:>10.3f}{t_ex / t_pin:>8.2f}"
         line += f"{times[2] * 1e3:>11.3f}{times[2] / t_pin:>8.2f}" if len(Ts) == 1 else " " * 19

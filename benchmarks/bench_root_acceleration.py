@@ -10,24 +10,13 @@ for comparison, not asserted). Run: ``python benchmarks/bench_root_acceleration.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
 from servelib import dynamics as dy
 from servelib import kinematics as kin
+from timing import median_times
 
-
-def _median_times(fs, repeat):
-    ts = [[] for _ in fs]
-    for f in fs:
-        f()
-    for _ in range(repeat):
-        for f, t in zip(fs, ts):
-            t0 = time.perf_counter()
-            f()
-            t.append(time.perf_counter() - t0)
-    return [float(np.median(t)) for t in ts]
 
 
 def main(repeat: int = 15) -> None:
@@ -39,7 +28,7 @@ def main(repeat: int = 15) -> None:
             rng = np.random.default_rng(0)
             q, qd, qdd = rng.uniform(-2, 2, (n, nj)), rng.normal(0, 5, (n, nj)), rng.normal(0, 50, (n, nj))
             a = rng.normal(0, 10, (n, 3))
-            t0, t1 = _median_times([lambda: dy.inverse_dynamics(model, body, q, qd, qdd),
+            t0, t1 = median_times([lambda: dy.inverse_dynamics(model, body, q, qd, qdd),
                                     lambda: dy.inverse_dynamics(model, body, q, qd, qdd, a_root=a)], repeat)
             print(f"{chain:8s} N={n:6d}  a_root=None {1e3 * t0:8.2f} ms (1x)   a_root {1e3 * t1:8.2f} ms "
                   f"({t1 / t0:.2f}x; goal <= 1.2x)")

@@ -281,8 +281,6 @@ def result_snapshots(r: ServeResult, s) -> trajectory.Snapshots:
     velocities include its speed, as ``r.chain`` and ``r.v_head`` do."""
     s = np.atleast_1d(np.asarray(s, dtype=float))
     T = float(r.swing.T if r.law_result is None else r.law_result.T)
-    if r.law_result is None and r.hip is None:
-        return trajectory.snapshots(r.model, r.swing, s)
     t = s * T
     q, qd, _ = (trajectory.evaluate(r.swing, t) if r.law_result is None else r.law_result.evaluate(t))
     st = forward_kinematics(r.model, q)

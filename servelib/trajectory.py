@@ -478,6 +478,19 @@ def plan_swing(model: ChainModel, q_initial, q_final, v_target, T, params: Traje
                       kkt, osqp, agree, params.extrapolation)
 
 
+def check_times(t, T: float, extrapolation: float) -> np.ndarray:
+    """``t`` (s, scalar or 1-D) as a 1-D float array inside ``[-extrapolation, T + extrapolation]``
+    (the swing ``[0, T]`` plus the evaluation margin), or :class:`InputError` naming the range."""
+    t = np.atleast_1d(as_finite_array("t", t))
+    if t.ndim != 1:
+        raise InputError(f"t must be a scalar or 1-D array of times in s, got shape {t.shape}")
+    lo, hi = -extrapolation, T + extrapolation
+    if t.size and (t.min() < lo or t.max() > hi):
+        raise InputError(f"t must lie in [{lo:g}, {hi:g}] s (the swing [0, T] plus the evaluation "
+                         f"margin), got [{t.min():g}, {t.max():g}] s")
+    return t
+
+
 def evaluate(traj: Trajectory, t):
     """Joint angles, rates and accelerations of the cubic at times ``t`` (s), analytically.
 
@@ -485,13 +498,7 @@ def evaluate(traj: Trajectory, t):
     polynomial itself, so central differences at the ends are exact in the model). Returns
     ``(q, qd, qdd)`` in rad, rad/s, rad/s^2, each of shape ``(len(t), 12)``.
     """
-    t = np.atleast_1d(as_finite_array("t", t))
-    if t.ndim != 1:
-        raise InputError(f"t must be a scalar or 1-D array of times in s, got shape {t.shape}")
-    lo, hi = -traj.extrapolation, traj.T + traj.extrapolation
-    if t.size and (t.min() < lo or t.max() > hi):
-        raise InputError(f"t must lie in [{lo:g}, {hi:g}] s (the swing [0, T] plus the evaluation "
-                         f"margin), got [{t.min():g}, {t.max():g}] s")
+    t = check_times(t, traj.T, traj.extrapolation)
     s = (t / traj.T)[:, None]
     T = traj.T
     q = traj.q_I + traj.c1 * s + traj.c2 * s**2 + traj.c3 * s**3

@@ -104,7 +104,9 @@ def test_shifted_state_moves_every_point_by_the_drive():
     for name, p in sh.points().items():
         assert np.allclose(p - st.points()[name], dz[:, None] * np.array([0, 0, 1.0]), atol=1e-15)
     assert sh.points()["hip"][0, 2] == pytest.approx(d.h_start, abs=1e-15)
-    assert dataclasses.replace(st) is not st and shifted_state(st, None, t, 0.3) is st
+    # rotations, axes and angles stay: the drive translates the whole chain
+    assert np.array_equal(sh.R_body, st.R_body) and np.array_equal(sh.axis_W, st.axis_W)
+    assert shifted_state(st, None, t, 0.3) is st
 
 
 @pytest.fixture(scope="module")

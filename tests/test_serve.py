@@ -415,3 +415,26 @@ def test_package_level_design_takes_a_request_a_dict_or_a_toml_path(tmp_path):
     with pytest.raises(InputError, match="request must be a ServeRequest, a dict of request tables or a TOML path"):
         servelib.design(42, tmp_path / "d")
     assert not (tmp_path / "d").exists()
+
+
+def test_literature_comparison_on_arm14_against_the_joint_torques():
+    """On arm14 the shoulder's internal-rotation axis is joint 8's axis, so the moment's peak equals
+    the peak |tau_8| of the virtual-power projection (an independent path: interface wrenches vs
+    inverse dynamics); the references are the women's means of data/literature.toml for a woman;
+    the speeds are the mapped joints' peaks."""
+    req = serve.ServeRequest.from_dict({"ball": {"speed": 45, "topspin_rpm": 800, "sidespin_rpm": 2500},
+                                        "aim": {"target": "wide"}, "player": {"height": 1.70, "mass": 60, "sex": "female"},
+                                        "model": {"chain": "arm14", "law": "min_jerk"}})
+    d = serve.solve(req)
+    rows = {row["quantity"]: row for row in serve.literature_comparison(d)}
+    lit = load("literature")
+    ir = rows["shoulder internal rotation moment"]
+    assert ir["literature"] == lit.number("elliott2003.women.shoulder_internal_rotation_moment", "N m")
+    assert ir["model"] == pytest.approx(np.abs(d.result.torques.tau[:, 7]).max(), rel=1e-9)
+    assert ir["ratio"] == pytest.approx(ir["model"] / ir["literature"], rel=1e-15)
+    assert rows["elbow varus moment"]["literature"] == lit.number("elliott2003.women.elbow_varus_moment", "N m")
+    el = rows["elbow extension speed"]
+    assert el["model"] == pytest.approx(np.rad2deg(np.abs(d.result.qd[:, 8]).max()), rel=1e-12)
+    assert el["literature"] == pytest.approx(lit.number("fleisig2003.peak_speed.elbow_extension", "deg/s"), rel=1e-12)
+    lo, hi = el["band"]
+    assert el["within"] == (lo <= el["ratio"] <= hi) and hi == pytest.approx(1.0 / lo)

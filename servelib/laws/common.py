@@ -29,7 +29,7 @@ from servelib import dynamics, ik
 from servelib.errors import InputError, SolverError, as_finite_array, check_range
 from servelib.kinematics import ChainModel, check_q, forward_kinematics, head_jacobian, load_chain
 from servelib.params import DataFile, load
-from servelib.trajectory import FROZEN_ATOL, TrajectoryParams
+from servelib.trajectory import FROZEN_ATOL, TrajectoryParams, check_times
 
 #: Joint groups for the torque weights and the reports (paper numbers).
 GROUPS = {"trunk": (1, 2, 3), "shoulder": (4, 5, 6), "arm": (7, 8), "wrist": (9, 10), "grip": (11, 12)}
@@ -283,14 +283,7 @@ class LawResult:
 
     def evaluate(self, t):
         """``(q, qd, qdd)`` at times ``t`` (s, scalar or 1-D), each ``(N, 12)`` in rad, rad/s, rad/s^2."""
-        t = np.atleast_1d(as_finite_array("t", t))
-        if t.ndim != 1:
-            raise InputError(f"t must be a scalar or 1-D array of times in s, got shape {t.shape}")
-        lo, hi = -self.extrapolation, self.T + self.extrapolation
-        if t.size and (t.min() < lo or t.max() > hi):
-            raise InputError(f"t must lie in [{lo:g}, {hi:g}] s (the swing [0, T] plus the evaluation "
-                             f"margin), got [{t.min():g}, {t.max():g}] s")
-        return self._eval(t)
+        return self._eval(check_times(t, self.T, self.extrapolation))
 
 
 def finish(law, T, qI, qF, v, J, evaluator, extrapolation, **kw) -> LawResult:
