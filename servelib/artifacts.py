@@ -20,14 +20,16 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from servelib import io, ledger, pipeline, recording, tables, trajectory
+from servelib import io, ledger, pipeline, recording, resultset, tables, trajectory
 from servelib.errors import InputError
 from servelib.figures import aero as fig_aero
 from servelib.figures import body as fig_body
 from servelib.figures import dynamics as fig_dyn
 from servelib.figures import laws as fig_laws
+from servelib.figures import style as fig_style
 from servelib.figures import trajectory as fig_traj
 from servelib.provenance import fixed as provenance_of_run
+from servelib.provenance import ENVIRONMENT, environment, portable
 from servelib.provenance import provenance as make_provenance
 from servelib.io import atomic_write_text
 from servelib.laws import DEFAULT_LAW, LAWS
@@ -50,36 +52,54 @@ def write_trajectory_figures(res: PipelineResult, out_dir) -> list:
         {s: r.swing.T for s, r in rs.items()}, (tp.T_min, tp.T_max), paths=paths, mode=res.mode)
 
 
-def write_artifacts(res: PipelineResult, out, recordings, *, provenance: dict, recording_laws=()) -> list[Path]:
-    """Write every artifact of ``res`` under ``out`` (figures/, tables/, claims.md, results.json)
-    and ``recordings`` (``*.rrd``). Returns the written paths (in their final place).
+def write_artifacts(res: PipelineResult, out, recordings, *, provenance: dict, recording_laws=(),
+                    render: bool = True, with_recordings: bool = True) -> list[Path]:
+    """Write every artifact of ``res`` under ``out`` (figures/, tables/, claims.md, results.json,
+    series.parquet, ENVIRONMENT.json) and ``recordings`` (``*.rrd``). Returns the written paths
+    (in their final place).
+
+    Content files carry :func:`servelib.provenance.portable` (the inputs digest and the command);
+    the machine's package versions, Python, CPU and BLAS go to ``ENVIRONMENT.json`` only. Numbers
+    are written at the digits of their family (``data/replication.toml``); every figure's plotted
+    data, on the same grid, is summarised in ``figures/plotted.json`` (what ``servelib check``
+    compares). ``render=False`` writes that summary without drawing any PDF or PNG and
+    ``with_recordings=False`` skips the recordings (``servelib check``).
 
     With a law comparison (``run(compare=...)``): ``lawComparison``, ``kinematicSequence``,
     ``tables/laws.{csv,md}`` and the claims' law columns. Recordings: the swing of ``res.law``, and
     one set per law of ``recording_laws`` besides (``serve_<x>_<law>.rrd``)."""
     out, recordings = Path(out), Path(recordings)
     mode, rs = res.mode, res.serves
+    content = portable(provenance)
     figs = out / "figures"
-    written = [*fig_body.make_body_figure1(figs, res.model, mode=mode)]
-    written += fig_body.make_impact_postures(figs, {s: r.posture for s, r in rs.items()})
-    physics = res.launches.get("physics")
-    groups = fig_aero.flight_groups(res.launches["paper"], res.comparison,
-                                    physics if physics is not None else res.launches["paper"])
-    if physics is None:  # physics-mode launches not available: the figure shows the other groups only
-        groups = groups[:2]
-    written += fig_aero.save_ball_flight(groups, figs, mode=mode, provenance=provenance)
-    written += write_trajectory_figures(res, figs)
-    written += fig_dyn.make_torque_figures(figs, {s: r.torques for s, r in rs.items()},
-                                           {s: r.s for s, r in rs.items()}, mode=mode)
-    written += tables.write_table1({s: r.posture for s, r in rs.items()}, out / "tables", provenance=provenance)
-    results = results_dict(res, provenance)
+    results = results_dict(res, content)
+    with fig_style.collecting(render) as plotted:
+        written = [*fig_body.make_body_figure1(figs, res.model, mode=mode)]
+        written += fig_body.make_impact_postures(figs, {s: r.posture for s, r in rs.items()})
+        physics = res.launches.get("physics")
+        groups = fig_aero.flight_groups(res.launches["paper"], res.comparison,
+                                        physics if physics is not None else res.launches["paper"])
+        if physics is None:  # physics-mode launches not available: the figure shows the other groups only
+            groups = groups[:2]
+        written += fig_aero.save_ball_flight(groups, figs, mode=mode, provenance=content)
+        written += write_trajectory_figures(res, figs)
+        written += fig_dyn.make_torque_figures(figs, {s: r.torques for s, r in rs.items()},
+                                               {s: r.s for s, r in rs.items()}, mode=mode)
+        if "laws_compared" in results:
+            written += fig_laws.make_law_figures(figs, results, results["plausibility"], mode=mode,
+                                                 provenance=content)
+    written.append(_write_json(figs / PLOTTED, {"figures": dict(sorted(plotted.items())),
+                                                "provenance": {"inputs_sha256": content["inputs_sha256"]}}))
+    written += tables.write_table1({s: r.posture for s, r in rs.items()}, out / "tables", provenance=content)
     by_law = None
     if "laws_compared" in results:
-        written += fig_laws.make_law_figures(figs, results, results["plausibility"], mode=mode, provenance=provenance)
-        written += tables.write_laws_table(results, out / "tables", provenance=provenance)
+        written += tables.write_laws_table(results, out / "tables", provenance=content)
         by_law = ledger.evaluate_claims_by_law(results)
     written.append(ledger.write_claims(ledger.evaluate_claims(results), out, mode=mode, by_law=by_law))
-    written.append(_write_json(out / "results.json", results))
+    written += resultset.write(out, results)
+    written.append(_write_json(out / ENVIRONMENT, environment(provenance)))
+    if not with_recordings:
+        return [Path(p) for p in written]
     table1_md = (out / "tables" / "table1.md").read_text(encoding="utf-8")
     params = {f"{stem}.{e.key}": e for stem, e in ledger.assumption_entries()}
     sets = [(res.law, {s: recording_data(r) for s, r in rs.items()})]
@@ -90,6 +110,32 @@ def write_artifacts(res: PipelineResult, out, recordings, *, provenance: dict, r
         written += write_law_recordings(data, recordings, law, mode=mode, table1_md=table1_md, params=params,
                                         provenance=provenance)
     return [Path(p) for p in written]
+
+
+#: The plotted-data summary of a set's figures (``servelib.figures.style.plotted_data``).
+PLOTTED = "plotted.json"
+
+
+def keep_environment_if_unchanged(new: Path, dest: Path) -> bool:
+    """When every content file staged in ``new`` equals, byte for byte, the file of the same name in
+    ``dest`` (and ``dest`` holds no other), the set has been reproduced, not changed: keep
+    ``dest``'s ``ENVIRONMENT.json`` (the run that made those bytes) instead of this run's. Returns
+    whether it was kept. So another machine that reproduces the set leaves it untouched."""
+    import filecmp
+
+    old_env = dest / ENVIRONMENT
+    if not old_env.is_file():
+        return False
+    skip = {ENVIRONMENT, io.MANIFEST}
+    staged = {p.relative_to(new).as_posix() for p in new.rglob("*") if p.is_file()} - skip
+    try:
+        listed = set(json.loads((dest / io.MANIFEST).read_text(encoding="utf-8"))["files"]) - skip
+    except (OSError, ValueError, KeyError):
+        return False
+    if staged != listed or not all(filecmp.cmp(new / n, dest / n, shallow=False) for n in sorted(staged)):
+        return False
+    io.atomic_write_bytes(new / ENVIRONMENT, old_env.read_bytes())
+    return True
 
 
 def recording_name(name: str, law: str) -> str:
@@ -276,6 +322,9 @@ def reproduce(out=None, serves=SERVES, mode="paper", recordings=None, *, progres
                     provenance_of_run(prov):
                 write_artifacts(res, pub_out.new, pub_rec.new, provenance=prov,
                                 recording_laws=tuple(LAWS) if law == "all" else ())
+            if keep_environment_if_unchanged(pub_out.new, pub_out.dest):
+                progress(f"[servelib] {out}: every content file is unchanged; its {ENVIRONMENT} "
+                         "(the environment that made it) is kept")
         description = {"made_by": command_line(mode, serves, law), "mode": mode, "serves": list(serves),
                        "inputs_sha256": prov["inputs_sha256"], "data": prov["data"]["source"]}
         final = []

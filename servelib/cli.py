@@ -60,6 +60,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "other than paper writes by default into <out>/laws/<law>")
     r.add_argument("--no-ghost", action="store_true",
                    help="skip the forward-dynamics replay drawn as a ghost in the recordings (about 1 s per serve)")
+    c = sub.add_parser("check", help="regenerate the set and compare it with the committed one within stated tolerances")
+    c.add_argument("--mode", choices=MODES + ("all",), default="all", help="which set (default: all = both)")
+    c.add_argument("--against", default=None, type=_folder,
+                   help="the set to compare with (default: the checkout's paper/ and paper/physics/)")
+    c.add_argument("--report", default=None, type=_folder,
+                   help="folder for check.md and check.json (default: <checkout>/build/check, or none outside a checkout)")
+    c.add_argument("--every", action="store_true", help="print every quantity, not only the largest per family")
     m = sub.add_parser("model", help="export a chain (default: the paper's 12-DOF chain)")
     fmt = m.add_mutually_exclusive_group(required=True)
     fmt.add_argument("--urdf", metavar="FILE", type=_folder, help="write the chain as URDF to FILE")
@@ -173,7 +180,25 @@ def _os_error_line(exc: OSError) -> str:
     return f"{' -> '.join(map(str, paths))}: {cause}" if paths else cause
 
 
-def _run(args) -> None:
+def _check(args) -> int:
+    from servelib import artifacts, check
+
+    modes = MODES if args.mode == "all" else (args.mode,)
+    report = check.check(modes, args.against)
+    print("\n".join(check.table_lines(report, every=args.every)))
+    folder = args.report
+    if folder is None and artifacts.repo_root() is not None:
+        folder = artifacts.repo_root() / "build" / "check"
+    if folder is not None:
+        md, _ = check.write_report(report, folder)
+        print(f"(report: {md} and check.json)")
+    print(report.summary())
+    return 0 if report.ok else 1
+
+
+def _run(args) -> int | None:
+    if args.command == "check":
+        return _check(args)
     if args.command == "reproduce":
         from servelib import artifacts
 
@@ -213,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     old_handlers = io.install_signal_handlers()
     err: BaseException | None = None
     try:
-        _run(args)
+        status = _run(args)
     except ServelibError as exc:
         err, msg, status = exc, _one_line(exc), 2
     except io.LockedError as exc:  # another run writes the same folder: its message names it
@@ -231,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
         err, msg, status = exc, (f"internal error: {type(exc).__name__}: {_one_line(exc)} "
                                  "(SERVELIB_DEBUG=1 shows the traceback)"), 1
     else:
-        return 0
+        return status or 0
     finally:
         for sig, handler in old_handlers.items():
             signal.signal(sig, handler)

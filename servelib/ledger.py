@@ -54,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
+from servelib.precision import bound_text, roundoff_bound
 from servelib.aero import SERVES as _SERVES
 from servelib.errors import DataFileError, InputError
 from servelib.io import atomic_write_text
@@ -335,6 +336,8 @@ def _num(v) -> str:
     a = np.asarray(v, dtype=float)
     if a.ndim == 0:
         x = float(a)
+        if 0 < abs(x) <= roundoff_bound():  # round-off: written as its bound (data/replication.toml)
+            return bound_text(roundoff_bound())
         return f"{x:.4g}" if (x == 0 or 1e-3 <= abs(x) < 1e5) else f"{x:.3g}"
     return "(" + ", ".join(_num(x) for x in a.ravel()) + ")"
 
@@ -357,6 +360,8 @@ def _published_text(claim: dict, pub) -> str:
 
 
 def _signed(x: float) -> str:
+    if 0 < abs(x) <= roundoff_bound():
+        return f"0 ({_num(x)})"
     return ("+" if x >= 0 else "") + _num(x)
 
 

@@ -28,7 +28,7 @@ from servelib.errors import DataFileError
 
 ORIGINS = ("paper", "literature", "assumption")
 #: Files in ``data/`` that are not physical inputs (the claims ledger's own schema).
-NON_PARAMETER_FILES = ("claims.toml",)
+NON_PARAMETER_FILES = ("claims.toml", "replication.toml")
 
 
 def data_dir() -> Path:

@@ -123,8 +123,8 @@ def fixed(prov: dict):
 
 
 def _check_provenance(prov) -> dict:
-    if not isinstance(prov, dict) or not {"inputs_sha256", "packages", "command"} <= set(prov):
-        raise InputError("provenance must be a dict with keys inputs_sha256, packages, command "
+    if not isinstance(prov, dict) or not {"inputs_sha256", "command"} <= set(prov):
+        raise InputError("provenance must be a dict with keys inputs_sha256, command "
                          f"(see servelib.provenance.provenance), got {prov!r}")
     return prov
 
@@ -137,3 +137,51 @@ def stamp(prov: dict) -> str:
     if data and not data.get("committed", True):
         s += f"; data={data.get('source')} (not the committed data, sha256 {data.get('sha256', '')[:16]})"
     return s
+
+
+#: The file of a set that records the environment of the run that made it (:func:`environment`).
+ENVIRONMENT = "ENVIRONMENT.json"
+#: Keys of :func:`provenance` that describe the machine rather than the inputs.
+ENVIRONMENT_KEYS = ("packages", "python")
+
+
+def portable(prov: dict) -> dict:
+    """The stamp of a committed content file: :func:`provenance` without the machine's package
+    versions and interpreter (those go to the set's :data:`ENVIRONMENT` record), so that another
+    machine with other versions writes the same bytes for the same inputs and results."""
+    out = {k: copy.deepcopy(v) for k, v in prov.items() if k not in ENVIRONMENT_KEYS}
+    out["environment"] = ENVIRONMENT
+    return out
+
+
+def environment(prov: dict | None = None) -> dict:
+    """The environment of this run: package versions, Python, platform, CPU model and the BLAS
+    libraries loaded (``threadpoolctl``: library, kernel, threads, version), and the
+    ``OPENBLAS_CORETYPE`` / ``OPENBLAS_NUM_THREADS`` settings. JSON-ready."""
+    import platform
+
+    from threadpoolctl import threadpool_info
+
+    prov = provenance() if prov is None else prov
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace").splitlines():
+            if line.lower().startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    blas = [{"library": i.get("internal_api"), "kernel": i.get("architecture"), "threads": i.get("num_threads"),
+             "version": i.get("version"), "user_api": i.get("user_api")} for i in threadpool_info()]
+    return {"inputs_sha256": prov.get("inputs_sha256"), "command": prov.get("command"),
+            "packages": prov.get("packages", package_versions()),
+            "python": prov.get("python", ".".join(map(str, sys.version_info[:3]))),
+            "platform": {"system": platform.system(), "machine": platform.machine(), "cpu": cpu,
+                         "cores": os.cpu_count()},
+            "blas": sorted(blas, key=lambda b: json_key(b)),
+            "settings": {k: os.environ.get(k) for k in ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS")
+                         if os.environ.get(k) is not None}}
+
+
+def json_key(d: dict) -> str:
+    return "|".join(f"{k}={d[k]}" for k in sorted(d))

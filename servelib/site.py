@@ -47,6 +47,7 @@ import zlib
 from importlib import metadata
 from pathlib import Path
 
+from servelib import ledger, resultset
 from servelib.errors import InputError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -273,7 +274,7 @@ def _title(nb: Path) -> str:
 
 
 def _provenance_table(prov: dict) -> str:
-    pk = prov.get("packages", {})
+    pk = prov.get("packages", {})  # the run's environment (ENVIRONMENT.json, joined by load_results)
     rows = [("mode", None), ("inputs_sha256", prov.get("inputs_sha256")), ("code_sha256", prov.get("code_sha256")),
             ("data", f"{prov.get('data', {}).get('source')} (sha256 {prov.get('data', {}).get('sha256')})"),
             ("python", prov.get("python")), ("command", prov.get("command"))]
@@ -284,7 +285,7 @@ def _provenance_table(prov: dict) -> str:
 
 
 def _figures_page(mode: str, art: Path, src: Path) -> str:
-    results = json.loads((art / "results.json").read_text(encoding="utf-8"))
+    results = resultset.load_results(art)
     manifest = json.loads((art / "MANIFEST.json").read_text(encoding="utf-8"))
     fig_dst = src / "figures" / mode
     fig_dst.mkdir(parents=True, exist_ok=True)
@@ -292,7 +293,7 @@ def _figures_page(mode: str, art: Path, src: Path) -> str:
     out = [f"# Figures, {head}", "",
            f"Every figure `servelib reproduce --mode {mode}` wrote, as PNG with its vector PDF. The mode and the "
            "inputs digest are read from each PNG's own metadata; the package versions are those of the run "
-           "(`results.json` → `provenance`); size and SHA-256 from the set's `MANIFEST.json`.", "",
+           "(the set's `ENVIRONMENT.json`); size and SHA-256 from the set's `MANIFEST.json`.", "",
            "## The run", "", _provenance_table(results["provenance"]), ""]
     for png in sorted((art / "figures").glob("*.png")):
         pdf = png.with_suffix(".pdf")
@@ -501,8 +502,8 @@ def build_site(out, *, cache=None, progress=None, strict: bool = False) -> SiteB
             shutil.rmtree(link)
         link.symlink_to(ROOT / "notebooks", target_is_directory=True)  # kernels run in <checkout>/notebooks
     notebooks = sorted(p.name for p in (ROOT / "notebooks").glob("*.ipynb"))
-    results = {m: json.loads((art[m] / "results.json").read_text(encoding="utf-8")) for m in MODES}
-    rows = {m: ledger.evaluate_claims(results[m]) for m in MODES}
+    results = {m: resultset.load_results(art[m]) for m in MODES}
+    rows = {m: ledger.evaluate_claims(resultset.bounds_as_values(results[m])) for m in MODES}
     recordings = sorted(p.relative_to(rec).as_posix() for p in rec.rglob("*.rrd"))
     pages = ["index", "replication", "claims-paper", "claims-physics", "table1", "figures-paper", "figures-physics"]
     rec_pages = []

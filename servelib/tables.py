@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from servelib.errors import InputError
+from servelib.precision import Precision
 from servelib.io import atomic_write_text
 from servelib.kinematics import N_JOINTS
 from servelib.params import load
@@ -103,7 +104,7 @@ _SUMMARY_LABELS = {
     "rms_diff_deg": ("RMS diff theta_1..10", "deg", 2),
     "dot_target": ("n_rkt . n_target", "1", 10),
     "dot_ball": ("n_rkt . v_ball (unit)", "1", 4),
-    "angle_target_deg": ("angle(n_rkt, n_target)", "deg", 6),
+    "angle_target_deg": ("angle(n_rkt, n_target)", "deg", 4),
     "angle_ball_deg": ("angle(n_rkt, v_ball)", "deg", 2),
     "head_x_B": ("head x (body frame)", "m", 4),
     "head_y_B": ("head y (body frame)", "m", 4),
@@ -115,8 +116,19 @@ _SUMMARY_LABELS = {
 
 def _cell(key, v):
     if key == "position_error_m" and not np.isnan(v):
-        return f"{v:.1e}"
+        w = Precision.from_data().written(f"table1.{key}", float(v))
+        return w if isinstance(w, str) else f"{w:.1e}"
     return _fmt(v, _SUMMARY_LABELS[key][2] if key in _SUMMARY_LABELS else 2)
+
+
+def _csv_value(path: str, v) -> str:
+    """A CSV cell: the number at the digits of its family (``data/replication.toml``), round-off
+    as its bound, NaN as empty."""
+    v = float(v)
+    if np.isnan(v):
+        return ""
+    w = Precision.from_data().written(path, v)
+    return w if isinstance(w, str) else repr(w + 0.0)
 
 
 def _bound_sides(rows: dict, serves) -> dict:
@@ -196,7 +208,7 @@ def write_table1(rows: dict, out_dir, *, provenance: dict | None = None) -> tupl
     w.writerow(["quantity", "unit"] + [f"{s}_{c}" for s in serves for c in ("ours", "paper", "diff")])
     for key in df.index:
         unit = "deg" if key.startswith("theta") else _SUMMARY_LABELS[key][1]
-        w.writerow([key, unit] + [repr(float(df.loc[key, (s, c)])) if not np.isnan(df.loc[key, (s, c)]) else ""
+        w.writerow([key, unit] + [_csv_value(f"table1.{key}", df.loc[key, (s, c)])
                                   for s in serves for c in ("ours", "paper", "diff")])
     w.writerow(["active_bounds", "-"] + [_csv_bounds(rows[s]) if c == "ours" else "" for s in serves
                                          for c in ("ours", "paper", "diff")])
@@ -247,7 +259,7 @@ def write_table1(rows: dict, out_dir, *, provenance: dict | None = None) -> tupl
 
 
 #: Columns of the law table: (results key path under serves.<serve>.laws.<law>, header, unit, digits).
-LAW_COLUMNS = (("T", "T", "s", 3), ("cost", "own cost", "-", 4), ("iterations", "iterations", "1", 0),
+LAW_COLUMNS = (("T", "T", "s", 3), ("cost", "own cost", "-", ".4g"), ("iterations", "iterations", "1", 0),
                ("trunk_peak", "peak trunk |tau1..3|", "N m", 0),
                ("anatomical_peak.shoulder_internal_rotation", "peak shoulder IR moment", "N m", 1),
                ("shoulder_ir_ratio", "IR / 64.9 N m", "1", 2),
@@ -294,9 +306,11 @@ def write_laws_table(results: dict, out_dir, *, provenance: dict | None = None) 
     for s in serves:
         for law, L in results["serves"][s]["laws"].items():
             vals = [_law_cell(L, k) for k, _, _, _ in LAW_COLUMNS]
-            w.writerow([s, law] + [repr(float(v)) if isinstance(v, float) else v for v in vals])
+            w.writerow([s, law] + [_csv_value(f"laws.{k} ({u})", v) if isinstance(v, float) else v
+                                   for v, (k, _, u, _) in zip(vals, LAW_COLUMNS)])
             md.append(f"| {s} | {law} | " + " | ".join(
-                f"{v:.{d}f}" if isinstance(v, (float, int)) and not isinstance(v, bool) else str(v)
+                (f"{v:{d}}" if isinstance(d, str) else f"{v:.{d}f}")
+                if isinstance(v, (float, int)) and not isinstance(v, bool) else str(v)
                 for v, (_, _, _, d) in zip(vals, LAW_COLUMNS)) + " |")
     atomic_write_text(out / "laws.csv", buf.getvalue())
     atomic_write_text(out / "laws.md", "\n".join(md) + "\n")

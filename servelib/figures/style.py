@@ -19,12 +19,14 @@ Nothing here computes physics or reads data files.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 
@@ -33,6 +35,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from servelib.errors import InputError  # noqa: E402
 from servelib.io import atomic_path  # noqa: E402
+from servelib.precision import Precision, snap  # noqa: E402
 from servelib.provenance import _check_provenance  # noqa: E402
 from servelib.provenance import provenance as make_provenance  # noqa: E402
 
@@ -198,6 +201,89 @@ def joint_grid(groups: dict, titles: dict, *, ylabel: str, xlabel: str):
     return fig, panels
 
 
+#: Points of an artist kept in its plotted-data summary (evenly spaced, both ends included).
+SUMMARY_POINTS = 9
+_COLLECTORS: list = []   # (store, render) of the collections in progress (:func:`collecting`)
+
+
+@contextlib.contextmanager
+def collecting(render: bool = True):
+    """Within the block, :func:`save_figure` records each figure's plotted data (:func:`plotted_data`)
+    in the yielded dict ``{label: summary}``; ``render=False`` records without writing any file."""
+    store: dict = {}
+    _COLLECTORS.append((store, render))
+    try:
+        yield store
+    finally:
+        _COLLECTORS.pop()
+
+
+def _artists(fig: Figure):
+    """``(axes index, name, coordinate arrays, setter)`` of every data artist of ``fig``: lines (2-D
+    and 3-D), 3-D line collections (arrows), scatter offsets. Names are ``<axes>:<kind>:<label or
+    position>``, stable for a figure drawn from the same code."""
+    from mpl_toolkits.mplot3d.art3d import Line3D, Line3DCollection
+
+    from matplotlib.collections import PathCollection
+    from matplotlib.lines import Line2D
+
+    for i, ax in enumerate(fig.axes):
+        for k, a in enumerate(ax.get_children()):
+            label = a.get_label() if isinstance(a.get_label(), str) else ""
+            name = f"{i}:{type(a).__name__}:{label if label and not label.startswith('_') else k}"
+            if isinstance(a, Line3D):
+                xyz = [np.asarray(v, float) for v in a.get_data_3d()]
+                yield i, name, xyz, lambda v, a=a: a.set_data_3d(*v)
+            elif isinstance(a, Line2D):
+                xy = [np.asarray(v, float) for v in a.get_data()]
+                if all(v.dtype.kind == "f" for v in xy):
+                    yield i, name, xy, lambda v, a=a: a.set_data(*v)
+            elif isinstance(a, Line3DCollection):
+                seg = np.asarray(a._segments3d, float)
+                if seg.size:
+                    yield i, name, [seg[..., c].ravel() for c in range(3)], \
+                        lambda v, a=a, sh=seg.shape: a.set_segments(np.stack(v, -1).reshape(sh))
+            elif isinstance(a, PathCollection) and len(a.get_offsets()):
+                off = np.asarray(a.get_offsets(), float)
+                yield i, name, [off[:, 0], off[:, 1]], lambda v, a=a: a.set_offsets(np.stack(v, -1))
+
+
+def _limits(ax) -> list:
+    lims = [list(map(float, ax.get_xlim())), list(map(float, ax.get_ylim()))]
+    if hasattr(ax, "get_zlim"):
+        lims.append(list(map(float, ax.get_zlim())))
+    return lims
+
+
+def plotted_data(fig: Figure, digits: int) -> dict:
+    """Put every data artist of ``fig`` on the grid of :func:`servelib.precision.snap` (``digits``
+    significant digits of each coordinate array's scale), so that round-off below that grid never
+    reaches a rendered byte, and return the plotted-data summary ``servelib check`` compares:
+    ``{"artists": {name: {"n", "min", "max", "points"}}, "limits": [per axes [[x0, x1], ...]]}``
+    (``points``: :data:`SUMMARY_POINTS` evenly spaced points of the artist, each ``[x, y(, z)]``)."""
+    artists = {}
+    for ax in fig.axes:  # explicit limits follow the same grid
+        if not ax.get_autoscalex_on():
+            ax.set_xlim(*snap(ax.get_xlim(), digits))
+        if not ax.get_autoscaley_on():
+            ax.set_ylim(*snap(ax.get_ylim(), digits))
+        if hasattr(ax, "get_zlim") and not ax.get_autoscalez_on():
+            ax.set_zlim(*snap(ax.get_zlim(), digits))
+    for _, name, coords, setter in _artists(fig):
+        coords = [snap(c, digits) for c in coords]
+        setter(coords)
+        n = len(coords[0])
+        idx = np.unique(np.linspace(0, max(n - 1, 0), min(SUMMARY_POINTS, n)).round().astype(int)) if n else []
+        fin = [c[np.isfinite(c)] for c in coords]
+        while name in artists:
+            name += "'"
+        artists[name] = {"n": int(n),
+                         "min": [float(f.min()) if f.size else None for f in fin],
+                         "max": [float(f.max()) if f.size else None for f in fin],
+                         "points": [[None if not np.isfinite(c[j]) else float(c[j]) for c in coords] for j in idx]}
+    return {"artists": artists, "limits": [_limits(ax) for ax in fig.axes]}
+
+
 def _atomic_savefig(fig: Figure, path: Path, fmt: str, **kw) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=fmt, **kw)
@@ -241,9 +327,9 @@ def save_figure(fig: Figure, out_dir: str | os.PathLike, label: str, *, mode: st
     prov = _check_provenance(provenance if provenance is not None else make_provenance())
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    pkgs = "; ".join(f"{k}={v}" for k, v in sorted(prov["packages"].items()))
+    pkgs = "".join(f"{k}={v}; " for k, v in sorted(prov.get("packages", {}).items()))
     subject = f"servelib figure {label}; mode={mode}; inputs_sha256={prov['inputs_sha256']}"
-    pdf_meta = {"Title": label, "Subject": subject, "Keywords": f"{pkgs}; command={prov['command']}",
+    pdf_meta = {"Title": label, "Subject": subject, "Keywords": f"{pkgs}command={prov['command']}",
                 "Creator": "servelib", "CreationDate": None, "ModDate": None}
     png_meta = {"Title": label, "Software": "servelib (matplotlib)",
                 "Description": json.dumps({"mode": mode, **prov}, sort_keys=True),
@@ -252,6 +338,12 @@ def save_figure(fig: Figure, out_dir: str | os.PathLike, label: str, *, mode: st
     if not formats or any(f not in ("pdf", "png") for f in formats):
         raise InputError(f"formats must be a non-empty subset of ('pdf', 'png'), got {formats!r}")
     with style_context():
+        summary = plotted_data(fig, Precision.from_data().family(f"figure.{label}").digits)
+        if _COLLECTORS:
+            store, render = _COLLECTORS[-1]
+            store[label] = summary
+            if not render:
+                return ()
         for f in formats:
             if f == "pdf":
                 _atomic_savefig(fig, pdf, "pdf", metadata=pdf_meta)

@@ -23,6 +23,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
+from servelib.precision import roundoff_bound
 from servelib.errors import InputError
 from servelib.figures.body import RacketFace, draw_chain, face_outline, joints_by_body, sample, set_equal_3d
 from servelib.provenance import provenance
@@ -183,11 +184,14 @@ def tsweep(sweeps: dict, chosen: dict | None = None, interval: tuple | None = No
     """Fig. TSweep. ``sweeps``: ``{serve: TSweep}``; ``chosen``: ``{serve: T (s)}``; ``interval``:
     the paper's ``(T_min, T_max)`` (s), shaded. Returns ``(fig, axes)``."""
     fig, axes = figure(1, 3, width="double", aspect=0.3)
-    for serve in SERVES:
-        if serve not in sweeps:
-            continue
+    bound = roundoff_bound()
+    for k, serve in enumerate(s for s in SERVES if s in sweeps):
         sw, c = sweeps[serve], SERVE_COLORS[serve]
-        axes[0].semilogy(sw.T, np.maximum(sw.residual, 1e-18), "-o", ms=2, color=c, label=serve)
+        # round-off is not plotted: a residual at or below the bound is drawn on it, as a down-marker
+        res = np.asarray(sw.residual, float)
+        low = res <= bound
+        axes[0].semilogy(sw.T[~low], res[~low], "o", ms=2, color=c, label=serve)
+        axes[0].semilogy(sw.T[low], np.full(low.sum(), bound * 10 ** (0.15 * k)), "v", ms=2.5, color=c)
         axes[1].plot(sw.T, sw.objective, color=c, label=serve)
         axes[2].plot(sw.T, sw.effort, color=c, label=serve)
         if chosen and serve in chosen:
@@ -198,6 +202,12 @@ def tsweep(sweeps: dict, chosen: dict | None = None, interval: tuple | None = No
         if interval is not None:
             ax.axvspan(*interval, color="0.85", alpha=0.5, lw=0)
         ax.set_xlabel("swing duration T (s)")
+    axes[0].axhline(bound, color="0.3", lw=0.6, ls="--")
+    axes[0].set_ylim(bound / 100, max(bound * 1e3, float(np.nanmax([np.max(sw.residual) for sw in sweeps.values()]))))
+    n_low = sum(int(np.sum(np.asarray(sw.residual) <= bound)) for sw in sweeps.values())
+    n_all = sum(len(sw.residual) for sw in sweeps.values())
+    axes[0].text(0.02, 0.08, f"{n_low} of {n_all} values are round-off (<= {bound:.0e} m/s):\n"
+                 "drawn on the dashed line (serves offset)", transform=axes[0].transAxes, fontsize=6)
     axes[0].set_ylabel("residual\n" r"$|J\,\dot q(T) - v_{target}|$ (m/s)")
     axes[1].set_ylabel("objective\n" r"$|c_1|^2 + |c_2|^2$ (rad$^2$)")
     axes[2].set_ylabel("kinetic effort\n" r"$\int_0^T |\dot q|^2 dt$ (rad$^2$/s)")
