@@ -580,3 +580,43 @@ def test_gravity_fit_standard_error_by_finite_differences(P, specs):
     s2 = r @ r / (r.size - 4)
     assert fit.g_std == pytest.approx(np.sqrt(np.linalg.inv(J.T @ J)[3, 3] * s2), rel=1e-5)
     assert fit.rms == pytest.approx(np.sqrt(np.mean(r**2)), rel=1e-9)
+
+
+def test_impact_point_fit_is_the_stationary_point_of_the_closed_form(P, specs, comparison):
+    # The Gauss-Newton polish must land on the point where the gradient of the cost vanishes. The
+    # Jacobian here is the analytic one of the closed-form vacuum parabola (vacuum_landing), not the
+    # finite differences of the fast path the fit used: x = x0 + v_x T, T' = 1 / sqrt(v_z^2 + 2 g z0).
+    fit = comparison.fit
+    V = np.array([specs[s].published_launch_velocity for s in aero.SERVES])
+    A = np.array([specs[s].aim_point[:2] for s in aero.SERVES])
+    p, g = fit.point, P["ball"].g
+    r = (aero.vacuum_landing(p, V, g) - A).ravel()
+    dT = 1.0 / np.sqrt(V[:, 2] ** 2 + 2.0 * g * p[2])
+    J = np.zeros((6, 3))
+    J[0::2, 0] = J[1::2, 1] = 1.0
+    J[0::2, 2], J[1::2, 2] = V[:, 0] * dT, V[:, 1] * dT
+    # |J^T r| is ~1e-14 m; before the polish TRF left ~1e-10 (its stop on the flat cost)
+    assert np.linalg.norm(J.T @ r) < 1e-12
+    assert fit.gradient < 1e-12 and fit.polish_iterations >= 1
+    # and from a start 10 cm away the fit comes to the same point to round-off
+    again = fit_impact_point(V, A, "vacuum", ball=P["ball"], aero=P["aero"], x0=p + [0.1, -0.1, 0.1])
+    np.testing.assert_allclose(again.point, p, rtol=0, atol=1e-12)
+
+
+def test_gravity_fit_is_the_stationary_point(P, specs):
+    # closed-form Jacobian of vacuum_landing in (x0, y0, z0, g): T = (v_z + s) / g, s = sqrt(v_z^2 + 2 g z0)
+    V = np.array([specs[s].published_launch_velocity for s in aero.SERVES])
+    A = np.array([specs[s].aim_point[:2] for s in aero.SERVES])
+    fit = fit_gravity(V, A, ball=P["ball"])
+    p, g = fit.point, fit.g
+    s = np.sqrt(V[:, 2] ** 2 + 2.0 * g * p[2])
+    T = (V[:, 2] + s) / g
+    dTdz, dTdg = 1.0 / s, (p[2] / s - T) / g
+    r = (aero.vacuum_landing(p, V, g) - A).ravel()
+    J = np.zeros((6, 4))
+    J[0::2, 0] = J[1::2, 1] = 1.0
+    J[0::2, 2], J[1::2, 2] = V[:, 0] * dTdz, V[:, 1] * dTdz
+    J[0::2, 3], J[1::2, 3] = V[:, 0] * dTdg, V[:, 1] * dTdg
+    assert np.linalg.norm(J.T @ r) < 1e-12
+    again = fit_gravity(V, A, ball=P["ball"], x0=[*(p + [0.05, 0.05, -0.05]), g + 0.1])
+    np.testing.assert_allclose([*again.point, again.g], [*p, g], rtol=0, atol=1e-11)

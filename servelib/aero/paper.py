@@ -44,6 +44,106 @@ FIT_START_MARGIN = 1e-9
 #: Tolerances and evaluation bound of the least-squares fits (scipy ``least_squares``, TRF).
 FIT_TOLERANCE = 1e-14
 FIT_MAX_EVALUATIONS = 2000
+#: Gauss-Newton polish of a least-squares fit (:func:`polish_least_squares`). TRF stops on the
+#: relative fall of a cost that is flat at its minimum, so its point is known only to ~1e-8 and
+#: moves with last-bit round-off (another BLAS kernel); a few Gauss-Newton steps on the normal
+#: equations ``J^T r = 0`` bring it to the stationary point itself, a deterministic function of the
+#: inputs up to cond(J) * eps. Iteration cap (each iteration costs 2 n_unknowns + 1 residuals; the
+#: contraction of Gauss-Newton on these small-residual fits is ~|r| / (m scale), so 2-4 suffice).
+POLISH_MAX_ITERATIONS = 12
+#: An unknown this close to a bound (m; TRF approaches a binding bound to ~1e-10) is held on it.
+POLISH_ACTIVE_TOLERANCE = 1e-6
+#: Stop after a step below this times ``max(1, |x|)``. The residuals carry round-off of ~1e-14 m
+#: (landing points ~20 m), so the normal equations ``J^T r = 0`` hold only to a floor of ~1e-13 m
+#: in the point; a step below this tolerance leaves the iterate on that floor.
+POLISH_STEP_TOLERANCE = 1e-12
+#: Step of the fourth-order central-difference polish Jacobian, times ``max(1, |x_j|)``. Round-off
+#: of the landings (~1e-14 m) divided by it is the noise of J (~1e-11) and therefore of the
+#: stationary point (noise x |r| / sigma_min^2); the truncation error ~h^4 is below that. A
+#: smaller step (1e-5, the usual optimum of 2-point differences) leaves ~1e-10 m of noise.
+POLISH_FD_STEP = 1e-3
+
+@dataclass(frozen=True)
+class Polish:
+    """Outcome of :func:`polish_least_squares`.
+
+    Attributes
+    ----------
+    x : ndarray
+        Polished point.
+    jacobian : ndarray (m, n)
+        Central-difference Jacobian of the residuals at the last linearisation.
+    gradient : float
+        ``|J^T r|`` at ``x`` with the held (active-bound) unknowns left out: the stationarity
+        residual of the normal equations (cost gradient / 2).
+    step : float
+        Largest step of the last iteration.
+    iterations, nfev : int
+        Gauss-Newton iterations and residual evaluations.
+    held : tuple of int
+        Unknowns held on a bound.
+    """
+
+    x: np.ndarray
+    jacobian: np.ndarray
+    gradient: float
+    step: float
+    iterations: int
+    nfev: int
+    held: tuple
+
+
+def _central_jacobian(res, x, free):
+    """Fourth-order central differences ``(8 (r(x+h) - r(x-h)) - (r(x+2h) - r(x-2h))) / 12 h``."""
+    J = np.zeros((res(x).size, x.size))
+    for j in free:
+        h = POLISH_FD_STEP * max(1.0, abs(x[j]))
+        d = []
+        for k in (1.0, -1.0, 2.0, -2.0):
+            xk = x.copy()
+            xk[j] += k * h
+            d.append(res(xk))
+        J[:, j] = (8.0 * (d[0] - d[1]) - (d[2] - d[3])) / (12.0 * h)
+    return J
+
+
+def polish_least_squares(res, x, lb, ub) -> Polish | None:
+    """Gauss-Newton on ``J^T r = 0`` from the least-squares point ``x`` (fourth-order
+    central-difference ``J``, :data:`POLISH_FD_STEP`); an unknown within
+    :data:`POLISH_ACTIVE_TOLERANCE` of a bound is put on it and held there. At most
+    :data:`POLISH_MAX_ITERATIONS` iterations, until the step is below
+    :data:`POLISH_STEP_TOLERANCE`. ``None`` when Gauss-Newton does not converge there (a
+    large-residual fit, where it is not Newton's method) or would leave the bounds: the caller
+    keeps ``x``. ``res`` must be smooth near ``x`` (every launch landing)."""
+    x = np.array(x, dtype=float)
+    lb, ub = np.broadcast_to(lb, x.shape), np.broadcast_to(ub, x.shape)
+    held = (x - lb <= POLISH_ACTIVE_TOLERANCE) | (ub - x <= POLISH_ACTIVE_TOLERANCE)
+    x = np.where(x - lb <= POLISH_ACTIVE_TOLERANCE, lb, np.where(ub - x <= POLISH_ACTIVE_TOLERANCE, ub, x))
+    free = np.flatnonzero(~held)
+    count = [0]
+
+    def f(p):
+        count[0] += 1
+        return res(p)
+
+    scale = max(1.0, float(np.max(np.abs(x))))
+    step, it = np.inf, 0
+    while it < POLISH_MAX_ITERATIONS and step > POLISH_STEP_TOLERANCE * scale:
+        it += 1
+        r = f(x)
+        J = _central_jacobian(f, x, free)
+        dx = np.zeros_like(x)
+        dx[free] = np.linalg.lstsq(J[:, free], -r, rcond=None)[0]
+        x = x + dx
+        step = float(np.max(np.abs(dx)))
+        if np.any((x < lb) | (x > ub)) or not np.all(np.isfinite(x)):
+            return None
+    if not step <= POLISH_STEP_TOLERANCE * scale:
+        return None
+    J = _central_jacobian(f, x, free)
+    g = float(np.linalg.norm(J[:, free].T @ f(x)))
+    return Polish(x=x, jacobian=J, gradient=g, step=step, iterations=it, nfev=count[0],
+                  held=tuple(int(i) for i in np.flatnonzero(held)))
 
 
 @dataclass(frozen=True)
@@ -111,7 +211,13 @@ class ImpactPointFit:
     status : str
         scipy ``least_squares`` message.
     nfev : int
-        Residual evaluations.
+        Residual evaluations of the least squares.
+    gradient : float
+        ``|J^T r|`` (m) at ``point`` after the Gauss-Newton polish (:func:`polish_least_squares`):
+        the stationarity residual of the fit; NaN when the point is TRF's own (no polish: a
+        launch that does not land, or a large-residual fit where Gauss-Newton does not converge).
+    polish_iterations : int
+        Gauss-Newton iterations of the polish (0: not polished).
     """
 
     point: np.ndarray
@@ -122,6 +228,8 @@ class ImpactPointFit:
     at: str
     status: str
     nfev: int
+    gradient: float = math.nan
+    polish_iterations: int = 0
 
     @property
     def converged(self) -> str:
@@ -202,10 +310,16 @@ def fit_impact_point(launch_velocities, aim_points, model: str = "vacuum", *, sp
                         gtol=FIT_TOLERANCE, max_nfev=FIT_MAX_EVALUATIONS)
     if not sol.success:
         raise SolverError(f"impact-point fit failed: {sol.message}")
-    r = sol.fun.reshape(-1, 2)
-    return ImpactPointFit(point=sol.x, residuals=r, rms=float(np.sqrt(np.mean(r ** 2))),
+    point, gradient, polish_it = sol.x, math.nan, 0
+    if np.all(np.abs(sol.fun) < NO_LANDING_POINT / 2):  # every launch lands: the residual is smooth
+        pol = polish_least_squares(res, sol.x, lb, ub)
+        if pol is not None:
+            point, gradient, polish_it = pol.x, pol.gradient, pol.iterations
+    r = res(point).reshape(-1, 2)
+    return ImpactPointFit(point=point, residuals=r, rms=float(np.sqrt(np.mean(r ** 2))),
                           max_miss=float(np.max(np.hypot(r[:, 0], r[:, 1]))), model=model, at=at,
-                          status=str(sol.message), nfev=int(sol.nfev))
+                          status=str(sol.message), nfev=int(sol.nfev), gradient=gradient,
+                          polish_iterations=polish_it)
 
 
 @dataclass(frozen=True)
@@ -224,7 +338,11 @@ class GravityFit:
     rms, max_miss : float
         RMS of all residual components, largest ``|residual|`` (m).
     nfev : int
-        Residual evaluations.
+        Residual evaluations of the least squares.
+    gradient : float
+        ``|J^T r|`` (m) after the Gauss-Newton polish (:func:`polish_least_squares`).
+    polish_iterations : int
+        Gauss-Newton iterations of the polish.
     """
 
     point: np.ndarray
@@ -234,6 +352,8 @@ class GravityFit:
     rms: float
     max_miss: float
     nfev: int
+    gradient: float = math.nan
+    polish_iterations: int = 0
 
 
 def vacuum_landing(r0, v0, g):
@@ -281,16 +401,21 @@ def fit_gravity(launch_velocities, aim_points, *, x0=None, ball: BallParams | No
                         gtol=FIT_TOLERANCE, max_nfev=FIT_MAX_EVALUATIONS)
     if not sol.success:
         raise SolverError(f"gravity fit failed: {sol.message}")
-    r = sol.fun.reshape(-1, 2)
-    dof = sol.fun.size - 4
-    s2 = float(sol.fun @ sol.fun) / dof
+    pol = polish_least_squares(res, sol.x, lb, np.inf)
+    if pol is None:
+        raise SolverError("gravity fit: the Gauss-Newton polish of the least-squares point did not converge")
+    fun = res(pol.x)
+    r = fun.reshape(-1, 2)
+    dof = fun.size - 4
+    s2 = float(fun @ fun) / dof
     try:
-        cov = np.linalg.inv(sol.jac.T @ sol.jac) * s2
+        cov = np.linalg.inv(pol.jacobian.T @ pol.jacobian) * s2
     except np.linalg.LinAlgError as exc:
         raise SolverError("gravity fit: the launches do not determine point and g (singular Jacobian)") from exc
-    return GravityFit(point=sol.x[:3].copy(), g=float(sol.x[3]), g_std=float(math.sqrt(max(cov[3, 3], 0.0))),
+    return GravityFit(point=pol.x[:3].copy(), g=float(pol.x[3]), g_std=float(math.sqrt(max(cov[3, 3], 0.0))),
                       residuals=r, rms=float(np.sqrt(np.mean(r ** 2))),
-                      max_miss=float(np.max(np.hypot(r[:, 0], r[:, 1]))), nfev=int(sol.nfev))
+                      max_miss=float(np.max(np.hypot(r[:, 0], r[:, 1]))), nfev=int(sol.nfev),
+                      gradient=pol.gradient, polish_iterations=pol.iterations)
 
 
 # --------------------------------------------------------------------------------------------------
