@@ -25,7 +25,9 @@ subject to
 Gradients are analytic: the head Jacobian ``J_v`` (Eq. 11) and ``d n_rkt / d q_i = n_i x n_rkt``
 (Eq. 12's axes); the hip moves every point by ``e_z``. Solver: ``scipy.optimize.minimize`` with
 SLSQP (``ftol`` from the data), from several starting points (the reference clipped into the
-bounds, then seeded random perturbations); the feasible solution of least cost is kept. A target no
+bounds, then seeded random perturbations); the feasible solution of least cost is kept and polished
+by Newton's method on the KKT conditions with its active bounds held (:func:`polish_kkt`), so that
+the posture is the KKT point to round-off, not wherever SLSQP's ``ftol`` stopped it. A target no
 start reaches raises :class:`~servelib.errors.SolverError` naming the violated constraint and by
 how much.
 
@@ -74,6 +76,24 @@ JOINT_NAMES = (
 )
 #: Variable name of the hip height in :class:`ActiveBound` (and results.json).
 HIP_VARIABLE = "hip_height"
+
+# Newton polish of the SLSQP solution on the KKT conditions (:func:`polish_kkt`); numerical
+# settings, not physics. SLSQP stops on ``ftol`` of a cost that is flat at its minimum, so its
+# posture is known only to ~1e-8 rad and follows last-bit round-off (another BLAS kernel moves it);
+# Newton on the KKT system from there converges to the KKT point itself, a deterministic function
+# of the inputs up to cond * eps.
+#: Newton iterations of the polish (from an SLSQP point 2-3 suffice: quadratic convergence).
+POLISH_MAX_ITERATIONS = 20
+#: Converged after a Newton step below this (rad, m): the round-off floor of the KKT solve is
+#: ~1e-14, so the iterate is then on the KKT point to that floor.
+POLISH_STEP_TOLERANCE = 1e-12
+#: Central-difference step (rad) of the constraint Hessians (differences of the analytic
+#: Jacobians): O(h^2) ~ 1e-12 relative error, which changes only the convergence rate, never the
+#: point (the KKT residual itself is evaluated with the analytic gradients).
+POLISH_HESSIAN_STEP = 1e-6
+#: A held bound whose multiplier has the wrong sign by more than this (cost units per rad or m)
+#: means the SLSQP active set was not the optimal one: the polish is then not used.
+POLISH_MULTIPLIER_TOLERANCE = 1e-8
 
 
 @dataclass(frozen=True)
@@ -387,6 +407,9 @@ class IKResult:
         Every start's outcome.
     r_target_B, n_target_W : ndarray (3,)
         The targets.
+    polish : KKTPolish or None
+        The Newton-KKT polish of the kept start (:func:`polish_kkt`): its KKT residuals and
+        iterations; ``None`` when it was not used (the result is then SLSQP's point).
     """
 
     q: np.ndarray
@@ -409,6 +432,7 @@ class IKResult:
     starts: tuple
     r_target_B: np.ndarray
     n_target_W: np.ndarray
+    polish: "KKTPolish | None" = None
 
     @property
     def q_deg(self) -> np.ndarray:
@@ -544,6 +568,125 @@ def find_active_bounds(prob: "_Problem", x) -> tuple:
     return out, float(np.linalg.norm(M @ sol + g))
 
 
+@dataclass(frozen=True)
+class KKTPolish:
+    """Outcome of :func:`polish_kkt`.
+
+    Attributes
+    ----------
+    x : ndarray
+        The polished point in the solver variables ``(q_free [, h])``.
+    multipliers : ndarray (5,)
+        Equality multipliers ``lambda`` (position x, y, z; normal e_1, e_2).
+    held : tuple of int
+        Indices into ``x`` of the variables held on a bound.
+    bound_multipliers : ndarray
+        ``s_i nu_i = -(grad f + J^T lambda)_i`` of the held variables (``nu_i >= 0``).
+    stationarity : float
+        ``|grad f + J^T lambda|`` over the variables not held (1/rad, 1/m).
+    constraint : float
+        ``|c(x)|`` of the five equality constraints (m and 1).
+    step : float
+        Largest component of the last Newton step (rad, m).
+    iterations : int
+    """
+
+    x: np.ndarray
+    multipliers: np.ndarray
+    held: tuple
+    bound_multipliers: np.ndarray
+    stationarity: float
+    constraint: float
+    step: float
+    iterations: int
+
+
+def _held_bounds(prob: "_Problem", x):
+    """Lower and upper bound vectors of ``x`` and the masks of the variables within the active
+    tolerances of their lower / upper bound."""
+    p = prob.p
+    lo, hi = p.lower[prob.free], p.upper[prob.free]
+    tol = np.full(len(prob.free), p.tol_active)
+    if prob.hip:
+        lo, hi = np.append(lo, p.hip_lower), np.append(hi, p.hip_upper)
+        tol = np.append(tol, p.tol_active_hip)
+    at_lo = np.abs(x - lo) <= tol
+    at_hi = (np.abs(x - hi) <= tol) & ~at_lo
+    return lo, hi, at_lo, at_hi
+
+
+def _hessian_diag(prob: "_Problem") -> np.ndarray:
+    w = 2.0 * prob.p.weights[prob.free]
+    return np.append(w, 2.0 * prob.p.hip_weight) if prob.hip else w
+
+
+def polish_kkt(prob: "_Problem", x) -> KKTPolish | None:
+    """Newton's method on the KKT conditions of the IK from the SLSQP point ``x``, with the bounds
+    SLSQP left active (within ``tol_active`` / ``tol_active_hip``) held exactly on them.
+
+    The system, for the variables not held (held ones get ``dx_i = 0``)::
+
+        [H   J^T] [dx    ]   [-grad f]         H = grad^2 f + sum_k lambda_k grad^2 c_k
+        [J   0  ] [lambda] = [-c     ]
+
+    with ``J`` the analytic equality Jacobian (:meth:`_Problem.eq_jac`: Eq. 11's head Jacobian and
+    ``d n / d q_i = a_i x n``) and the constraint Hessians by central differences of it
+    (:data:`POLISH_HESSIAN_STEP`, joint directions only: the constraints are linear in the hip).
+    At most :data:`POLISH_MAX_ITERATIONS` iterations, converged after a step below
+    :data:`POLISH_STEP_TOLERANCE`. The face-normal inequality is inactive at a solution (``n_rkt .
+    n_target = 1``). Returns ``None`` (the caller keeps ``x``) when Newton does not converge, would
+    take a variable out of its range, or a held bound's multiplier has the wrong sign.
+    """
+    x = np.array(x, dtype=float)
+    lo, hi, at_lo, at_hi = _held_bounds(prob, x)
+    held = at_lo | at_hi
+    x = np.where(at_lo, lo, np.where(at_hi, hi, x))
+    nx, nj = x.size, len(prob.free)
+    D = _hessian_diag(prob)
+    J = prob.eq_jac(x)
+    rows = np.flatnonzero(~held)
+    lam = np.linalg.lstsq(J[:, rows].T, -prob.cost_grad(x)[rows], rcond=None)[0]
+    step, it = np.inf, 0
+    while it < POLISH_MAX_ITERATIONS and step > POLISH_STEP_TOLERANCE:
+        it += 1
+        g, c, J = prob.cost_grad(x), prob.eq(x), prob.eq_jac(x)
+        H = np.diag(D)
+        for j in range(nj):
+            xp, xm = x.copy(), x.copy()
+            xp[j] += POLISH_HESSIAN_STEP
+            xm[j] -= POLISH_HESSIAN_STEP
+            H[:, j] += lam @ (prob.eq_jac(xp) - prob.eq_jac(xm)) / (2.0 * POLISH_HESSIAN_STEP)
+        H = 0.5 * (H + H.T)
+        m = c.size
+        K = np.zeros((nx + m, nx + m))
+        K[:nx, :nx], K[:nx, nx:], K[nx:, :nx] = H, J.T, J
+        rhs = np.concatenate([-g, -c])
+        hv = np.flatnonzero(held)   # a held variable stays on its bound: its row becomes dx_i = 0
+        K[hv, :] = 0.0
+        K[hv, hv] = 1.0
+        rhs[hv] = 0.0
+        try:
+            sol = np.linalg.solve(K, rhs)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(sol)):
+            return None
+        dx, lam = sol[:nx], sol[nx:]
+        x = x + dx
+        step = float(np.max(np.abs(dx)))
+        if np.any((x < lo) | (x > hi)):
+            return None
+    if not step <= POLISH_STEP_TOLERANCE:
+        return None
+    g, c, J = prob.cost_grad(x), prob.eq(x), prob.eq_jac(x)
+    z = g + J.T @ lam
+    if np.any(at_lo & (z < -POLISH_MULTIPLIER_TOLERANCE)) or np.any(at_hi & (z > POLISH_MULTIPLIER_TOLERANCE)):
+        return None
+    return KKTPolish(x=x, multipliers=lam, held=tuple(int(i) for i in np.flatnonzero(held)),
+                     bound_multipliers=-z[held], stationarity=float(np.linalg.norm(z[~held])),
+                     constraint=float(np.linalg.norm(c)), step=step, iterations=it)
+
+
 def _check_targets(r_head_target_B, n_target_W):
     r = as_finite_array("r_head_target_B", r_head_target_B, shape=(3,))
     n = as_finite_array("n_target_W", n_target_W, shape=(3,))
@@ -651,19 +794,27 @@ def solve_impact_posture(model: ChainModel, r_head_target_B, n_target_W, params:
         raise SolverError(f"impact-posture IK failed from all {len(starts)} starts; best start {best}: "
                           + "; ".join(failed) + f" (SLSQP status {b.status}: {b.message})")
     i = min(feas, key=lambda j: starts[j].cost)
-    q, h = prob.q_h(xs[i])
+    x = xs[i]
+    polish = polish_kkt(prob, x)
+    if polish is not None:
+        pe, ne = prob.residuals(polish.x)
+        if pe <= params.tol_position and ne <= params.tol_normal:
+            x = polish.x
+        else:
+            polish = None
+    q, h = prob.q_h(x)
     s = forward_kinematics(model, q)
     r_head = s.r_head_W + (h - prob.h0) * _EZ
-    active, stationarity = find_active_bounds(prob, xs[i])
+    active, stationarity = find_active_bounds(prob, x)
     dot = float(s.n_rkt_W @ n_t)
     r_hip = np.array(model.r_hip_B, dtype=float)
     r_hip[2] = h
     return IKResult(q=q, r_head_W=r_head, n_rkt_W=s.n_rkt_W, dot=dot, normal_error=1.0 - dot,
                     position_error=float(np.linalg.norm(r_head - r_t)), hip_height=float(h),
                     r_hip_B=r_hip, active_bounds=active, tol_active=params.tol_active,
-                    tol_active_hip=params.tol_active_hip, stationarity=stationarity, cost=starts[i].cost,
+                    tol_active_hip=params.tol_active_hip, stationarity=stationarity, cost=prob.cost(x),
                     status=starts[i].status, message=starts[i].message, nit=starts[i].nit, start=i,
-                    starts=tuple(starts), r_target_B=r_t, n_target_W=n_t)
+                    starts=tuple(starts), r_target_B=r_t, n_target_W=n_t, polish=polish)
 
 
 @dataclass(frozen=True)

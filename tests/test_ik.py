@@ -1,6 +1,8 @@
 """Impact-posture IK: constraints met (checked by an independent FK call), bounds respected, the
 small-step limit against the closed-form weighted minimum-norm step, failures named."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -57,7 +59,9 @@ def test_constraints_met_from_several_starts(model, params, start):
     # every feasible start reaches the same optimum here (the kept one is the cheapest); SLSQP's
     # ftol 1e-12 on the cost (~1 rad^2): measured spread 4e-13
     costs = [s.cost for s in r.starts]
-    assert r.cost == min(costs) and max(costs) - min(costs) < 1e-10
+    assert r.starts[r.start].cost == min(costs) and max(costs) - min(costs) < 1e-10
+    # the kept start polished onto the KKT point (feasible to round-off): the same cost to 1e-10
+    assert abs(r.cost - min(costs)) < 1e-10
 
 
 def test_active_limits_reported_and_respected(model, params):
@@ -562,3 +566,88 @@ def test_solve_serves_keeps_the_launch_mode(model):
         P = solve_serves(model, launches, IKParams.from_data("candidate"))["flat"]
         assert P.mode == mode and P.serve == "flat"
         np.testing.assert_array_equal(P.launch_velocity_W, launches["flat"].launch_velocity)
+
+
+def fd_kkt_residual(model, r, p):
+    """KKT stationarity of an IK result from finite differences of the cost and constraints
+    (forward kinematics only, none of the solver's analytic Jacobians), with its active bounds:
+    ``min |grad f + J^T lambda + sum_A s_i nu_i e_i|`` over the multipliers, and ``|grad f|``."""
+    free = p.free
+    hip = p.hip_mode == "free"
+    h0 = float(model.r_hip_B[2])
+    q_ref = p.q_ref
+    # any orthonormal pair spanning the plane orthogonal to the target normal
+    e = np.linalg.svd(r.n_target_W[None, :])[2][1:]
+
+    def unpack(x):
+        q = q_ref.copy()
+        q[free] = x[:len(free)]
+        return q, (x[-1] if hip else h0)
+
+    def f(x):
+        q, h = unpack(x)
+        return np.sum(p.weights * (q - q_ref) ** 2) + p.hip_weight * (h - h0) ** 2
+
+    def c(x):
+        q, h = unpack(x)
+        s = forward_kinematics(model, q)
+        return np.concatenate([s.r_head_W + [0.0, 0.0, h - h0] - r.r_target_B, e @ s.n_rkt_W])
+
+    x = np.append(r.q[free], r.hip_height) if hip else r.q[free].copy()
+    step = 1e-6
+    g, J = np.zeros(x.size), np.zeros((5, x.size))
+    for j in range(x.size):
+        xp, xm = x.copy(), x.copy()
+        xp[j] += step
+        xm[j] -= step
+        g[j] = (f(xp) - f(xm)) / (2 * step)
+        J[:, j] = (c(xp) - c(xm)) / (2 * step)
+    cols = [J.T]
+    for b in r.active_bounds:
+        k = len(x) - 1 if b.joint == 0 else int(np.flatnonzero(free == b.joint - 1)[0])
+        ek = np.zeros((x.size, 1))
+        ek[k] = 1.0 if b.side == "upper" else -1.0
+        cols.append(ek)
+    M = np.hstack(cols)
+    sol = np.linalg.lstsq(M, -g, rcond=None)[0]
+    return float(np.linalg.norm(M @ sol + g)), float(np.linalg.norm(g)), float(np.linalg.norm(c(x)))
+
+
+@pytest.mark.parametrize("start", [None, "table"])
+def test_polished_posture_is_a_kkt_point_by_finite_differences(model, params, start):
+    # SLSQP alone leaves |grad L| ~ 3e-7 here (its ftol on a flat cost); the Newton-KKT polish
+    # brings it to round-off, which central differences (error ~1e-10) see as < 1e-8
+    q0 = None if start is None else D * np.array([-25.35, 8.42, 30.0, 22.84, 13.18, 77.96, 180.0, -27.97,
+                                                  -49.8, 10.01, 50.0, 30.0])
+    r_t = to_body(model, [3.0, 0.0, 2.30])
+    r = solve_impact_posture(model, r_t, N_FLAT, params, q0=q0)
+    assert r.polish is not None and r.polish.iterations <= 5
+    res, gnorm, cons = fd_kkt_residual(model, r, params)
+    assert gnorm > 0.1 and res < 1e-8, (res, gnorm)
+    assert cons < 1e-12
+    assert r.polish.stationarity < 1e-12 and r.polish.constraint < 1e-12 and r.stationarity < 1e-12
+
+
+def test_polished_posture_does_not_depend_on_the_start(model, params):
+    # two start sets that SLSQP ends ~1e-8 rad apart: after the polish the same point to 1e-12
+    r_t = to_body(model, [3.0, 0.0, 2.30])
+    a = solve_impact_posture(model, r_t, N_FLAT, params)
+    b = solve_impact_posture(model, r_t, N_FLAT, dataclasses.replace(params, n_starts=1, seed=1),
+                             q0=params.q_ref + 0.05)
+    sa, sb = a.starts[a.start], b.starts[b.start]
+    assert sa.q0 is not sb.q0
+    np.testing.assert_allclose(b.q, a.q, rtol=0, atol=1e-12)
+    assert abs(b.hip_height - a.hip_height) < 1e-12
+
+
+def test_polish_is_chain_generic_arm14():
+    # the 14-joint anatomical chain (its own limits, fixed joints and hip bounds): same KKT check
+    from servelib import aero, ik
+    arm14 = ChainModel.from_data(chain="arm14")
+    p = IKParams.for_model(arm14)
+    launches = aero.serve_launches("physics", ("flat",))
+    r = ik.solve_serves(arm14, launches, p)["flat"].ik
+    assert r.q.shape == (14,) and r.polish is not None
+    res, gnorm, cons = fd_kkt_residual(arm14, r, p)
+    assert res < 1e-8 * max(1.0, gnorm) and cons < 1e-12, (res, gnorm, cons)
+    assert r.polish.stationarity < 1e-12
