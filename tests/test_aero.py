@@ -620,3 +620,20 @@ def test_gravity_fit_is_the_stationary_point(P, specs):
     assert np.linalg.norm(J.T @ r) < 1e-12
     again = fit_gravity(V, A, ball=P["ball"], x0=[*(p + [0.05, 0.05, -0.05]), g + 0.1])
     np.testing.assert_allclose([*again.point, again.g], [*p, g], rtol=0, atol=1e-11)
+
+
+def test_aim_is_polished_onto_the_root(P, specs):
+    # The fast-path landing of the solved launch (flown again by fly(method="fast"), its own
+    # event search) is on the target to round-off, not merely within aim.tolerance (0.1 um); and a
+    # looser Newton-Broyden stop (another path to the root) gives the same launch to 1e-12.
+    import dataclasses
+    r0 = np.array(P["aero"].physics_impact_point)
+    loose = dataclasses.replace(P["aero"], aim_tolerance=1e-3)
+    for s in aero.SERVES:
+        sp = specs[s]
+        a = solve_aim(r0, sp.speed, sp.spin, sp.target, "robinson2018", **{k: P[k] for k in ("ball", "aero")})
+        assert a.polish_iterations >= 1
+        fl = fly(r0, a.launch_velocity, sp.spin, "robinson2018", method="fast", **P)
+        assert np.linalg.norm(fl.landing_point[:2] - sp.target[:2]) < 1e-12
+        b = solve_aim(r0, sp.speed, sp.spin, sp.target, "robinson2018", ball=P["ball"], aero=loose)
+        np.testing.assert_allclose(b.launch_velocity, a.launch_velocity, rtol=0, atol=1e-12)

@@ -26,6 +26,18 @@ ELEVATION_MARGIN = 1e-3
 #: search of an unreachable aim (bounds on the solver's loops).
 BACKTRACK_STEPS = 12
 CLOSEST_APPROACH_MAX_EVALUATIONS = 600
+#: Newton polish of a converged aim (:func:`polish_aim`); numerical settings, not physics. The
+#: Newton-Broyden iteration stops within ``aim.tolerance`` (0.1 um) of the aim at a point that
+#: depends on its path (and so on last-bit round-off); a few Newton steps with a fresh
+#: central-difference Jacobian bring it to the root itself (the landing on the aim to ~1e-14 m).
+#: Iteration cap (quadratic convergence from within 0.1 um: 2 iterations).
+POLISH_MAX_ITERATIONS = 8
+#: Converged after a step below this (rad): the root is then known to round-off (the landing
+#: carries ~1e-14 m of round-off, ~1e-15 rad through a Jacobian of ~30 m/rad).
+POLISH_STEP_TOLERANCE = 1e-13
+#: Central-difference step of the polish Jacobian (rad): O(h^2) truncation ~1e-12 relative and
+#: eps / h round-off ~1e-10, which change only the rate of convergence, never the root.
+POLISH_FD_STEP = 1e-6
 
 
 @dataclass(frozen=True)
@@ -55,6 +67,9 @@ class AimSolution:
         Fast-path flights integrated.
     status : str
         ``"converged"``.
+    polish_iterations : int
+        Newton iterations of the polish onto the root (:func:`polish_aim`; 0: not polished, the
+        point is the Newton-Broyden one within ``aim.tolerance``).
     """
 
     model: str
@@ -71,6 +86,7 @@ class AimSolution:
     iterations: int
     trajectories: int
     status: str
+    polish_iterations: int = 0
 
 
 def launch_direction(azimuth, elevation) -> np.ndarray:
@@ -189,6 +205,37 @@ def aim_iterations(p, tol: float, max_iterations: int, h: float, el_max: float):
     return best, it
 
 
+def polish_aim(residual, p, F):
+    """Newton on the landing residual ``F(p) = 0`` from a converged aim ``(p, F)``: a fresh
+    central-difference Jacobian (:data:`POLISH_FD_STEP`) at every iterate, at most
+    :data:`POLISH_MAX_ITERATIONS` iterations, until a step below :data:`POLISH_STEP_TOLERANCE`.
+    Returns ``(p, F, iterations)``, or ``None`` (the caller keeps its point) when a flight does not
+    land or Newton does not converge."""
+    p = np.array(p, dtype=float)
+    step, it = np.inf, 0
+    while it < POLISH_MAX_ITERATIONS and step > POLISH_STEP_TOLERANCE:
+        it += 1
+        J = np.empty((2, 2))
+        for j in range(2):
+            qp, qm = p.copy(), p.copy()
+            qp[j] += POLISH_FD_STEP
+            qm[j] -= POLISH_FD_STEP
+            Fp, Fm = residual(qp), residual(qm)
+            if Fp is None or Fm is None:
+                return None
+            J[:, j] = (Fp - Fm) / (2.0 * POLISH_FD_STEP)
+        try:
+            dp = np.linalg.solve(J, -F)
+        except np.linalg.LinAlgError:
+            return None
+        p = p + dp
+        F = residual(p)
+        if F is None:
+            return None
+        step = float(np.max(np.abs(dp)))
+    return (p, F, it) if step <= POLISH_STEP_TOLERANCE else None
+
+
 def solve_aim(r0, speed, w0, aim, model: str | None = None, *, at: str = "landing",
               ball: BallParams | None = None, aero: AeroParams | None = None) -> AimSolution:
     """Solve the two launch angles so a ball of ``speed`` lands on ``aim`` (Sec. 3's inverse problem).
@@ -199,7 +246,8 @@ def solve_aim(r0, speed, w0, aim, model: str | None = None, *, at: str = "landin
     or a failed one), and backtracking on the miss; each residual is one fast-path flight (RK4,
     ``fast_step``) with the landing found by cubic Hermite interpolation. Converged when the landing
     is within ``aim.tolerance`` of the aim; typically 6 iterations, 9 flights, ~2 ms
-    (``benchmarks/bench_aero.py``). Unreachable aims: after Newton stalls, a Nelder-Mead search
+    (``benchmarks/bench_aero.py``); then Newton with fresh central-difference Jacobians polishes
+    the angles onto the root itself (:func:`polish_aim`, ~2 iterations, 10 flights). Unreachable aims: after Newton stalls, a Nelder-Mead search
     of the miss over both angles gives the closest approach reported in the error.
 
     Parameters
@@ -266,10 +314,14 @@ def solve_aim(r0, speed, w0, aim, model: str | None = None, *, at: str = "landin
             f"aim ({aim[0]:.3f}, {aim[1]:.3f}) m is unreachable from r0 = {np.round(r0, 3).tolist()} m "
             f"at speed {speed:g} m/s with model {model!r}: the best launch lands {close:.3f} m from it "
             f"(tolerance {aero.aim_tolerance:g} m)")
+    polished = polish_aim(residual, p, F)
+    polish_iterations = 0
+    if polished is not None and np.hypot(*polished[1]) <= aero.aim_tolerance and abs(polished[0][1]) <= el_max:
+        p, F, polish_iterations = polished
     v = speed * launch_direction(p[0], p[1])
     x, y = aim[0] + F[0], aim[1] + F[1]
     landing = np.array([x, y, 0.0])
     return AimSolution(model=model, at=at, r0=r0, spin=w0, aim=aim, speed=speed, azimuth=float(p[0]),
                        elevation=float(p[1]), launch_velocity=v, landing_point=landing,
                        miss=float(np.linalg.norm(landing - aim)), iterations=it,
-                       trajectories=count[0], status="converged")
+                       trajectories=count[0], status="converged", polish_iterations=polish_iterations)
