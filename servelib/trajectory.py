@@ -645,6 +645,19 @@ class SwingTime:
     effort_coefficients: np.ndarray
 
 
+def _quadratic_through(x, y):
+    """``(a0, a1, a2)`` of the parabola ``a0 + a1 x + a2 x^2`` through three points, by Newton's
+    divided differences in float arithmetic (exact interpolation; no least-squares solve whose
+    last bits depend on the BLAS kernel, as ``np.polyfit``'s do)."""
+    x0, x1, x2 = (float(v) for v in x)
+    y0, y1, y2 = (float(v) for v in y)
+    d01 = (y1 - y0) / (x1 - x0)
+    d12 = (y2 - y1) / (x2 - x1)
+    a2 = (d12 - d01) / (x2 - x0)
+    a1 = d01 - a2 * (x0 + x1)
+    return y0 - x0 * (a1 + a2 * x0), a1, a2
+
+
 def choose_T(model: ChainModel, q_I, q_F, v_target, params: TrajectoryParams) -> SwingTime:
     """The swing duration by the rule of ``data/trajectory.toml`` (``min_kinetic_effort``).
 
@@ -659,7 +672,7 @@ def choose_T(model: ChainModel, q_I, q_F, v_target, params: TrajectoryParams) ->
         Ts = params.T_min * np.array([0.5, 1.0, 1.5])
     _, _, _, _, _, c1, c2, c3 = _sweep_arrays(model, q_I, q_F, v_target, Ts, free)
     Q = _effort(c1, c2, c3, Ts) * Ts
-    Q2, Q1, Q0 = np.polyfit(Ts, Q, 2)
+    Q0, Q1, Q2 = _quadratic_through(Ts, Q)
     T_star = float(np.sqrt(Q0 / Q2)) if (Q2 > 0 and Q0 > 0) else (float("inf") if Q0 > 0 else 0.0)
     T = float(np.clip(T_star, params.T_min, params.T_max))
     return SwingTime(T, T_star, bool(T != T_star), params.rule, float(Q0 / T + Q1 + Q2 * T),
