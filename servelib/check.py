@@ -60,6 +60,9 @@ class Report:
     rows: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     families: dict = field(default_factory=dict)
+    #: Per mode: how this run's environment differs from the committed set's ENVIRONMENT.json
+    #: (package versions, Python, BLAS kernels), and whether its inputs digest is this checkout's.
+    environment: dict = field(default_factory=dict)
 
     @property
     def failures(self) -> list:
@@ -362,8 +365,50 @@ def check(modes=MODES, against=None, progress=None) -> Report:
             new = Path(tmp) / m
             regenerate(m, new, progress)
             report.rows += compare_sets(folders[m], new, m, prec)
+            report.environment[m] = environment_differences(folders[m], new)
             report.seconds[m] = time.perf_counter() - t0
     return report
+
+
+def environment_differences(committed: Path, regenerated: Path) -> dict:
+    """What differs between the environment records (``ENVIRONMENT.json``) of two sets: package
+    versions (``{name: [committed, this run]}``), Python, the BLAS kernels, and whether the two
+    sets were made from the same inputs (code and data digest). Information, never a verdict."""
+    from servelib.provenance import ENVIRONMENT
+
+    def read(folder):
+        try:
+            return json.loads((Path(folder) / ENVIRONMENT).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return {}
+
+    a, b = read(committed), read(regenerated)
+    pa_, pb = a.get("packages", {}), b.get("packages", {})
+    return {"recorded": bool(a),
+            "same_inputs": a.get("inputs_sha256") == b.get("inputs_sha256"),
+            "packages": {k: [pa_.get(k), pb.get(k)] for k in sorted(set(pa_) | set(pb)) if pa_.get(k) != pb.get(k)},
+            "python": [a.get("python"), b.get("python")] if a.get("python") != b.get("python") else None,
+            "blas": [sorted({x.get("kernel") or "" for x in a.get("blas", [])}),
+                     sorted({x.get("kernel") or "" for x in b.get("blas", [])})]}
+
+
+def environment_lines(report: Report) -> list:
+    """One line per mode: the environment this run differs in from the committed set's."""
+    out = []
+    for m, e in report.environment.items():
+        if not e.get("recorded"):
+            out.append(f"{m}: the committed set records no environment")
+            continue
+        parts = [] if e["same_inputs"] else ["made from other inputs (code or data) than this checkout's"]
+        if e["packages"]:
+            parts.append("packages " + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in e["packages"].items()))
+        if e["python"]:
+            parts.append(f"Python {e['python'][0]} -> {e['python'][1]}")
+        if e["blas"][0] != e["blas"][1]:
+            parts.append(f"BLAS kernels {'/'.join(e['blas'][0])} -> {'/'.join(e['blas'][1])}")
+        out.append(f"{m}: environment of the committed set and of this run: "
+                   + ("; ".join(parts) if parts else "the same packages, Python, BLAS kernels and inputs"))
+    return out
 
 
 # --------------------------------------------------------------------------------------------------
@@ -415,10 +460,12 @@ def write_report(report: Report, folder) -> tuple[Path, Path]:
           "(`data/replication.toml`):", ""]
     md += [f"- **{n}** ({f['compare']}; rel {f['rel']:g}, abs {f['abs']:g} {f['unit']}): {f['reason']}"
            for n, f in report.families.items()]
+    md += ["", "## Environment", ""] + [f"- {ln}" for ln in environment_lines(report)]
     md += ["", "## Largest difference per family", ""] + table_lines(report)
     md += ["", "## Every quantity", ""] + table_lines(report, every=True)
     p_md = atomic_write_text(folder / "check.md", "\n".join(md) + "\n")
     p_js = atomic_write_text(folder / "check.json", json.dumps(
         {"summary": report.summary(), "ok": report.ok, "seconds": report.seconds, "families": report.families,
+         "environment": report.environment,
          "rows": [r.as_dict() for r in report.rows]}, indent=1, allow_nan=False) + "\n")
     return p_md, p_js

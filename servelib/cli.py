@@ -186,6 +186,7 @@ def _check(args) -> int:
     modes = MODES if args.mode == "all" else (args.mode,)
     report = check.check(modes, args.against)
     print("\n".join(check.table_lines(report, every=args.every)))
+    print("\n".join(check.environment_lines(report)))
     folder = args.report
     if folder is None and artifacts.repo_root() is not None:
         folder = artifacts.repo_root() / "build" / "check"

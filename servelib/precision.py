@@ -112,8 +112,13 @@ def snap(a, digits: int) -> np.ndarray:
     fin = np.abs(a[np.isfinite(a)])
     if fin.size == 0 or fin.max() == 0:
         return a.copy()
-    q = 10.0 ** (math.floor(math.log10(fin.max())) - digits + 1)
-    out = np.round(a / q) * q
+    k = math.floor(math.log10(fin.max())) - digits + 1
+    if k < 0:   # divide by the exact power of ten: each entry is the float nearest its decimal
+        scale = 10.0 ** -k
+        out = np.round(a * scale) / scale
+    else:
+        scale = 10.0 ** k
+        out = np.round(a / scale) * scale
     return out + 0.0  # no negative zeros
 
 

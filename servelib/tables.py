@@ -131,6 +131,25 @@ def _csv_value(path: str, v) -> str:
     return w if isinstance(w, str) else repr(w + 0.0)
 
 
+def _table1_cells(key: str, ours, paper) -> dict:
+    """Table 1's ``ours``, ``paper`` and ``diff`` cells of one row: ``ours`` at its family's digits,
+    and ``diff`` = written ``ours`` - ``paper`` at the decimal place of ``ours`` (so the three
+    cells add up as printed, and no digit finer than ``ours`` is shown)."""
+    path = f"table1.{key}"
+    out = {"ours": _csv_value(path, ours), "paper": _csv_value(path, paper), "diff": ""}
+    ours, paper = float(ours), float(paper)
+    if np.isnan(ours) or np.isnan(paper):
+        return out
+    w = Precision.from_data().written(path, ours)
+    if isinstance(w, str):   # round-off: the difference is the paper's value to that bound
+        out["diff"] = _csv_value(path, -paper) if paper else w
+        return out
+    fam = Precision.from_data().family(path)
+    decimals = fam.digits - 1 - (int(np.floor(np.log10(abs(w)))) if w else 0)
+    out["diff"] = repr(round(w - paper, max(decimals, 0)) + 0.0)
+    return out
+
+
 def _bound_sides(rows: dict, serves) -> dict:
     """``{(row key, serve): side}`` of the cells on a bound: ``theta_<j>`` rows and ``hip_height_m``."""
     out = {}
@@ -208,8 +227,8 @@ def write_table1(rows: dict, out_dir, *, provenance: dict | None = None) -> tupl
     w.writerow(["quantity", "unit"] + [f"{s}_{c}" for s in serves for c in ("ours", "paper", "diff")])
     for key in df.index:
         unit = "deg" if key.startswith("theta") else _SUMMARY_LABELS[key][1]
-        w.writerow([key, unit] + [_csv_value(f"table1.{key}", df.loc[key, (s, c)])
-                                  for s in serves for c in ("ours", "paper", "diff")])
+        w.writerow([key, unit] + [_table1_cells(key, df.loc[key, (s, "ours")], df.loc[key, (s, "paper")])
+                                  [c] for s in serves for c in ("ours", "paper", "diff")])
     w.writerow(["active_bounds", "-"] + [_csv_bounds(rows[s]) if c == "ours" else "" for s in serves
                                          for c in ("ours", "paper", "diff")])
     w.writerow(["mode", "-"] + [mode if c == "ours" else "" for s in serves for c in ("ours", "paper", "diff")])

@@ -42,20 +42,23 @@ def test_paper12_file_is_the_chain_of_section_2(conv):
     assert m.body_frame_joint == {"torso": 1, "clavicle": 4, "arm": 8, "hand": 9, "racket": 12}
 
 
-def test_paper12_results_equal_the_committed_artifacts():
-    """The paper-mode impact postures computed through the data-described chain equal the committed
-    results.json (written by the same code path; any change of the chain reader that moved a number
-    by more than 1e-12 rad would show here)."""
+def test_paper12_results_agree_with_the_committed_artifacts():
+    """The paper-mode impact posture computed through the data-described chain agrees with the
+    committed results.json within the posture family's tolerance (data/replication.toml: the IK
+    optimum's spread between machines, far below Table 1's printed 0.01 deg); a change of the
+    chain reader that moved a joint beyond it would show here."""
     import json
     from pathlib import Path
 
     from servelib import pipeline
+    from servelib.precision import Precision
 
     committed = json.loads((Path(__file__).resolve().parent.parent / "paper" / "results.json").read_text())
     fresh = pipeline.results_dict(pipeline.run("paper", ("flat",)))
-    a = np.deg2rad(committed["serves"]["flat"]["q_final_deg"])
-    b = np.deg2rad(fresh["serves"]["flat"]["q_final_deg"])
-    assert np.abs(a - b).max() <= 1e-12
+    fam = Precision.from_data().family("serves.flat.q_final_deg")
+    for a, b in zip(committed["serves"]["flat"]["q_final_deg"], fresh["serves"]["flat"]["q_final_deg"]):
+        ok, d, tol = fam.agree(a, b)
+        assert ok, (a, b, d, tol)
 
 
 def test_chains_listed_and_unknown_chain_named():

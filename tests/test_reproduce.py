@@ -79,14 +79,29 @@ def two_runs(tmp_path_factory):
     return clone, b
 
 
-def test_reproduce_on_a_clean_clone_leaves_git_status_clean(two_runs):
-    """`servelib reproduce` (both modes, default folders) regenerates the committed artifacts byte
-    for byte: a change to code or data that alters an artifact ships with the regenerated one."""
+def test_reproduce_on_a_clean_clone_agrees_with_the_committed_set(two_runs):
+    """`servelib reproduce` (both modes, default folders) in a clean copy regenerates the committed
+    set within every stated tolerance (`servelib check`'s comparison: every number of results.json,
+    series.parquet, Table 1, the laws table, the ledger's statuses and the figures' plotted data);
+    a change to code or data that moves a result beyond its tolerance ships with the regenerated
+    paper/. Where every content file came out byte for byte (the ordinary case), the environment
+    record is kept too, so `git status` is clean."""
+    from servelib import check
+
     clone, _ = two_runs
-    st = subprocess.run(["git", "-C", str(clone), "status", "--porcelain", "--untracked-files=all"],
-                        capture_output=True, text=True, check=True).stdout
-    assert st == "", "servelib reproduce changed committed files (regenerate paper/ and commit it):\n" + st
     assert not (clone / "tests" / "paper").exists()  # the defaults are the checkout's, not the folder's
+    for mode, sub in (("paper", "paper"), ("physics", "paper/physics")):
+        rows = check.compare_sets(REPO / sub, clone / sub, mode)
+        bad = [(r.quantity, r.committed, r.regenerated, r.tolerance) for r in rows if r.verdict in ("differs", "missing")]
+        assert not bad, f"{mode}: regenerate paper/ (servelib reproduce) and commit it: {bad[:10]}"
+    st = subprocess.run(["git", "-C", str(clone), "status", "--porcelain", "--untracked-files=all"],
+                        capture_output=True, text=True, check=True).stdout.splitlines()
+    changed = {ln[3:] for ln in st}
+    for sub, others in (("paper", ("paper/physics/", "paper/robustness/", "paper/laws/")), ("paper/physics", ())):
+        content = {n for n in changed if n.startswith(sub + "/") and not n.startswith(others)
+                   and Path(n).name not in ("MANIFEST.json", "ENVIRONMENT.json")}
+        if not content:
+            assert f"{sub}/ENVIRONMENT.json" not in changed, "an unchanged set keeps the environment that made it"
     for d in ("paper", "paper/physics", "recordings", "recordings/physics"):
         assert verify_set(clone / d).complete, d
 
@@ -116,16 +131,23 @@ def test_two_runs_give_identical_bytes(two_runs):
     for n in [*names, "MANIFEST.json"]:
         assert filecmp.cmp(a / "paper" / n, b / "paper" / n, shallow=False), n
     prov = json.loads((b / "paper" / "results.json").read_text())["provenance"]
-    assert set(prov) == {"inputs_sha256", "code_sha256", "data", "packages", "python", "command"}
+    assert set(prov) == {"inputs_sha256", "code_sha256", "data", "command", "environment"}
     assert prov["data"]["source"] == "repository" and prov["data"]["committed"] is True
     assert prov["command"] == "servelib reproduce --mode paper --serve all"
+    # the machine goes to one record, not into the content files
+    env = json.loads((b / "paper" / prov["environment"]).read_text())
+    assert env["inputs_sha256"] == prov["inputs_sha256"] and "numpy" in env["packages"] and env["python"]
+    assert env["blas"] and all("kernel" in x and "threads" in x for x in env["blas"])
     assert str(REPO) not in (b / "paper" / "results.json").read_text()  # no absolute paths
 
 
 def test_results_say_their_mode_and_hold_the_schema(two_runs):
     _, a = two_runs
-    r = json.loads((a / "paper" / "results.json").read_text())
+    from servelib import resultset
+
+    r = resultset.load_results(a / "paper")
     assert r["mode"] == "paper"
+    assert (a / "paper" / "results.json").stat().st_size < 300_000   # the scalars a reader looks up
     flat = r["serves"]["flat"]
     for key in ("spin", "speed", "aim_point", "impact_point", "launch_velocity", "landing_point", "net_clearance",
                 "racket_velocity", "face_normal", "q_final_deg", "T", "kkt_residual", "solver_agreement",
@@ -162,47 +184,6 @@ def test_failing_stage_leaves_no_partial_artifact(tmp_path):
     assert len(err) == 1 and "trajectory.toml" in err[0]
     assert not (tmp_path / "paper").exists() and not (tmp_path / "rec").exists()
     assert not list(tmp_path.glob(".servelib-stage-*"))
-
-
-def _csv_numbers(path: Path) -> dict:
-    import csv
-
-    rows = [r for r in csv.reader(ln for ln in path.read_text().splitlines() if not ln.startswith("#"))]
-    head, body = rows[0], rows[1:]
-    out = {}
-    for r in body:
-        for k, v in zip(head[2:], r[2:]):
-            try:
-                out[(r[0], k)] = float(v)
-            except ValueError:
-                out[(r[0], k)] = v
-    return out
-
-
-def _statuses(path: Path) -> dict:
-    out = {}
-    for ln in path.read_text().splitlines():
-        cells = [c.strip() for c in ln.split("|")]
-        if len(cells) > 7 and cells[1].startswith("`"):
-            out[cells[1]] = cells[6]
-    return out
-
-
-def test_committed_artifacts_are_what_the_code_makes(two_runs):
-    """paper/tables and paper/claims.md in the checkout equal a fresh `servelib reproduce`
-    (numbers to 1e-6, statuses exactly): a change that moves a result must regenerate them."""
-    _, a = two_runs
-    committed = REPO / "paper"
-    if not (committed / "tables" / "table1.csv").exists():
-        pytest.skip("no committed artifacts yet")
-    fresh, ours = _csv_numbers(a / "paper/tables/table1.csv"), _csv_numbers(committed / "tables/table1.csv")
-    assert fresh.keys() == ours.keys()
-    for k, v in fresh.items():
-        if isinstance(v, float):
-            assert ours[k] == pytest.approx(v, abs=1e-6, nan_ok=True), k
-        else:
-            assert ours[k] == v, k
-    assert _statuses(committed / "claims.md") == _statuses(a / "paper/claims.md")
 
 
 def test_recorded_ball_leaves_from_the_recorded_racket_head(two_runs):

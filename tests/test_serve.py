@@ -185,7 +185,9 @@ def test_cli_writes_the_reproduce_schema(tmp_path, capsys):
     assert cli.main(["serve", str(f), "--out", str(out)]) == 0
     assert "flat at 60 m/s to (-0.10, 18.29)" in capsys.readouterr().out
     res = json.loads((out / "results.json").read_text(encoding="utf-8"))
-    paper = json.loads(_paper_results().read_text(encoding="utf-8"))
+    from servelib import resultset
+
+    paper = resultset.load_results(_paper_results().parent)
     # every per-serve key of reproduce except the law comparison, which only reproduce computes
     assert set(res["serves"]["serve"]) == set(paper["serves"]["flat"]) - {"laws"}
     assert res["player"]["height"] == 2.0 and res["mode"] == "design"
