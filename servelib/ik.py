@@ -672,6 +672,7 @@ def polish_kkt(prob: "_Problem", x) -> KKTPolish | None:
         if not np.all(np.isfinite(sol)):
             return None
         dx, lam = sol[:nx], sol[nx:]
+        dx[hv] = 0.0   # exactly: the LU solve may leave round-off there, which would push x off its bound
         x = x + dx
         step = float(np.max(np.abs(dx)))
         if np.any((x < lo) | (x > hi)):

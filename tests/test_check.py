@@ -35,9 +35,8 @@ def _cpu_flags() -> set:
 
 
 def _env(**extra) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(REPO), **extra}
-    env.pop("SERVELIB_DATA", None)
-    return env
+    env = {k: v for k, v in os.environ.items() if k != "SERVELIB_DATA"}
+    return {**env, "PYTHONPATH": str(REPO), **extra}
 
 
 def _start(args, env, report):
@@ -110,7 +109,7 @@ def test_a_longer_arm_is_caught_and_named(runs):
     assert any(q.startswith("serves.flat.q_final_deg") for q in bad), sorted(bad)[:20]
     assert any(".tau_peak" in q for q in bad), sorted(bad)[:20]
     assert any(q.startswith("table1.") for q in bad)
-    assert "differ" in o.splitlines()[-1]
+    assert "disagree" in o.splitlines()[-1]
     assert "serves.flat.q_final_deg" in o       # the table on stdout names them
 
 
@@ -155,7 +154,8 @@ def test_a_flipped_status_always_differs(copy):
     lines[i] = lines[i].replace("| reproduced |", "| not reproduced |", 1)
     (copy / "claims.md").write_text("\n".join(lines) + "\n")
     bad = [r for r in check.compare_sets(PAPER, copy, "paper") if r.verdict == "differs"]
-    assert len(bad) == 1 and bad[0].source == "claims.md" and bad[0].quantity.endswith("|status")
+    assert len(bad) == 1 and bad[0].source == "claims.md" and bad[0].committed == "reproduced"
+    assert bad[0].regenerated == "not reproduced"
 
 
 def test_a_series_moved_beyond_its_tolerance_differs(copy):
