@@ -300,3 +300,62 @@ def _table_moments(model: ChainModel, body: BodyParams, W: InterfaceWrenches) ->
     return AnatomicalMoments(m["shoulder_internal_rotation"], m["shoulder_horizontal_adduction"], thorax,
                              m["wrist_flexion"], m["wrist_radial_deviation"], m["wrist_axial"], None,
                              m.get("elbow_varus"), m.get("elbow_flexion"), m.get("forearm_pronation"))
+
+
+# --------------------------------------------------------------------------------------------------
+# Events of the swing: maximal external rotation (MER), measured as Fleisig et al. measure it
+# --------------------------------------------------------------------------------------------------
+def arm_axes(model: ChainModel, q, state=None) -> tuple:
+    """``(h, f, anterior)`` (N, 3) world unit vectors: the humerus's long axis (shoulder to elbow),
+    the forearm's (elbow to wrist) and the trunk's anterior axis (ISB thorax X = torso +y).
+
+    On ``arm14`` from the joint centres (``points``: shoulder, elbow, wrist). On ``paper12`` the
+    humerus is the upper-arm line (the frame after theta6, +x) and the forearm the rigid arm after
+    the lumped elbow theta7 (shoulder centre to wrist, Sec. 2.3)."""
+    st = forward_kinematics(model, np.atleast_2d(q)) if state is None else state
+    b = list(model.bodies)
+    anterior = st.R_body[:, b.index("torso"), :, 1]
+    if "upper_arm" in b and "forearm" in b:
+        sh, el, wr = (st.o_body[:, b.index(n)] for n in ("upper_arm", "forearm", "hand"))
+        h = el - sh
+    elif model.name == DEFAULT_CHAIN:
+        sh, wr = st.o_body[:, b.index("arm")], st.o_body[:, b.index("hand")]
+        el = sh
+        h = st.R_joint[:, 5, :, 0]
+    else:
+        raise InputError(f"chain {model.name!r} has neither an upper_arm and a forearm nor paper12's arm")
+    f = wr - el
+    return (h / np.linalg.norm(h, axis=-1, keepdims=True), f / np.linalg.norm(f, axis=-1, keepdims=True), anterior)
+
+
+def trunk_external_rotation(model: ChainModel, q, state=None, branch_low: float = -np.pi / 2) -> tuple:
+    """Shoulder external rotation referenced to the trunk, as Fleisig et al. measure it: the angle
+    of the forearm about the humeral long axis from the trunk's anterior axis, both projected on
+    the plane normal to the humerus; 0 = forearm forward (arm abducted, elbow flexed), +90 =
+    forearm up, 180 = forearm back (positive external). Independent of the joint angles' frames
+    (the shoulder girdle's in particular).
+
+    Returns ``(er, sin_elbow)``: ``er`` (N,) rad, continuous over the samples (unwrapped, the first
+    sample in ``[branch_low, branch_low + 2 pi)``), and ``sin_elbow`` (N,) the sine of the angle
+    between forearm and humerus (the length of the projected forearm): the angle is undefined
+    where the elbow is straight."""
+    h, f, a = arm_axes(model, q, state)
+    fp = f - np.einsum("ni,ni->n", f, h)[:, None] * h
+    r0 = a - np.einsum("ni,ni->n", a, h)[:, None] * h
+    r0 /= np.linalg.norm(r0, axis=-1, keepdims=True)
+    r90 = np.cross(h, r0)
+    er = np.unwrap(np.arctan2(np.einsum("ni,ni->n", fp, r90), np.einsum("ni,ni->n", fp, r0)))
+    er += 2 * np.pi * np.floor((branch_low + 2 * np.pi - er[0]) / (2 * np.pi))
+    return er, np.linalg.norm(fp, axis=-1)
+
+
+def mer_sample(model: ChainModel, q, min_elbow_flexion: float, state=None, branch_low: float = -np.pi / 2) -> int:
+    """The sample of maximal external rotation (MER): the largest :func:`trunk_external_rotation`
+    among the samples whose elbow is flexed at least ``min_elbow_flexion`` (rad; the angle is
+    undefined at a straight elbow). :class:`InputError` if no sample qualifies."""
+    er, s = trunk_external_rotation(model, q, state, branch_low)
+    ok = s >= np.sin(min_elbow_flexion)
+    if not ok.any():
+        raise InputError(f"no sample of the swing has the elbow flexed by at least "
+                         f"{np.rad2deg(min_elbow_flexion):g} deg: maximal external rotation is undefined")
+    return int(np.flatnonzero(ok)[np.argmax(er[ok])])

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import os
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
@@ -27,6 +27,11 @@ import numpy as np
 from servelib.errors import DataFileError
 
 ORIGINS = ("paper", "literature", "assumption")
+#: Optional descriptors of a measured value (``data/literature.toml``): the instant it was taken at
+#: (:data:`EVENTS`), the group of subjects (:data:`GROUPS`), the frame and the sign convention.
+DESCRIPTORS = ("event", "group", "frame", "sign")
+EVENTS = ("MER", "impact", "peak before impact", "peak of one sign")
+GROUPS = ("men", "women", "pooled")
 #: Files in ``data/`` that are not physical inputs (the claims ledger's own schema).
 NON_PARAMETER_FILES = ("claims.toml", "replication.toml")
 
@@ -46,6 +51,8 @@ class Entry:
     unit: str
     origin: str
     source: str
+    #: :data:`DESCRIPTORS` the entry names (``{"event": "MER", "group": "men", ...}``), else empty.
+    descriptors: dict = field(default_factory=dict)
 
 
 class DataFile:
@@ -129,6 +136,16 @@ class DataFile:
             raise DataFileError(f"{self.path.name}: key '{key}' = '{e.value}' is not one of {allowed}")
         return e.value
 
+    def descriptor(self, key: str, name: str) -> str:
+        """The descriptor ``name`` (:data:`DESCRIPTORS`) of the entry at ``key``; a
+        :class:`DataFileError` naming the key when the entry lacks it."""
+        if key not in self.entries:
+            raise DataFileError(f"{self.path.name}: missing key '{key}'")
+        d = self.entries[key].descriptors
+        if name not in d:
+            raise DataFileError(f"{self.path.name}: key '{key}' must name its {name} ({', '.join(DESCRIPTORS)})")
+        return d[name]
+
     def keys(self, prefix: str = "") -> list[str]:
         """Keys below ``prefix`` (``"ball."`` etc.), in file order."""
         return [k for k in self.entries if k.startswith(prefix)]
@@ -144,14 +161,21 @@ def _flatten(table: dict, path: Path, prefix: str = "") -> dict[str, Entry]:
             missing = {"value", "unit", "origin", "source"} - set(item)
             if missing:
                 raise DataFileError(f"{path.name}: key '{key}' lacks {sorted(missing)}")
-            extra = set(item) - {"value", "unit", "origin", "source"}
+            extra = set(item) - {"value", "unit", "origin", "source", *DESCRIPTORS}
             if extra:
                 raise DataFileError(f"{path.name}: key '{key}' has unknown fields {sorted(extra)}")
+            desc = {k: item[k] for k in DESCRIPTORS if k in item}
+            if any(not isinstance(v, str) or not v.strip() for v in desc.values()):
+                raise DataFileError(f"{path.name}: key '{key}': {', '.join(DESCRIPTORS)} must be non-empty strings")
+            if desc.get("event", EVENTS[0]) not in EVENTS:
+                raise DataFileError(f"{path.name}: key '{key}' has event '{desc['event']}', expected one of {EVENTS}")
+            if desc.get("group", GROUPS[0]) not in GROUPS:
+                raise DataFileError(f"{path.name}: key '{key}' has group '{desc['group']}', expected one of {GROUPS}")
             if item["origin"] not in ORIGINS:
                 raise DataFileError(f"{path.name}: key '{key}' has origin '{item['origin']}', expected one of {ORIGINS}")
             if not str(item["source"]).strip():
                 raise DataFileError(f"{path.name}: key '{key}' has an empty source")
-            out[key] = Entry(key, item["value"], str(item["unit"]), item["origin"], str(item["source"]))
+            out[key] = Entry(key, item["value"], str(item["unit"]), item["origin"], str(item["source"]), desc)
         else:
             out.update(_flatten(item, path, key + "."))
     return out

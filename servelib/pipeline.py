@@ -200,7 +200,7 @@ def run(mode: str = "paper", serves=SERVES, *, progress=None, law: str = laws.DE
                 for name in compare:
                     res = given.get(name) or laws.plan(name, P.model, tp.q_initial, P.ik.q, P.racket.v_racket_W,
                                                        traj=tp, body=r.body, settings=settings)
-                    cmp[name] = lc.law_comparison(P.model, r.body, res, cfg.samples, goals)
+                    cmp[name] = lc.law_comparison(P.model, r.body, res, cfg.samples, goals, settings.speed_cap)
                 out[s] = dataclasses.replace(r, laws=cmp)
     if replay:
         from servelib import replay as fwd

@@ -581,7 +581,8 @@ def solve(req: ServeRequest, *, progress=None) -> Design:
         P = solve_posture(req, model, launch, ik_params_for(req.player, model))
     player_body = body.player_body(req.player, P.model)
     with pipeline._stage("trajectory (Sec. 4)", timings, progress):
-        swing = pipeline.plan_serve_swing(P, trajectory.TrajectoryParams.for_model(P.model), req.T, law=req.law,
+        swing = pipeline.plan_serve_swing(P, trajectory.TrajectoryParams.for_model(P.model, sex=req.player.sex),
+                                          req.T, law=req.law,
                                           body=player_body)
     with pipeline._stage("inverse dynamics (Sec. 5)", timings, progress):
         res = pipeline.serve_result(launch, P, *swing, player_body, cfg)
@@ -601,54 +602,118 @@ def swing_outside_rom(r: pipeline.ServeResult) -> dict:
     return {f"theta{j + 1}": float(np.rad2deg(over[j])) for j in np.flatnonzero(over > LIMIT_ATOL)}
 
 
-#: The measured quantities a design is set beside (``data/literature.toml``), with the motion of
-#: ``TrajectoryParams.physiology`` whose speed each is, and the anatomical moment each is.
+#: The measured quantities a design is set beside (``data/literature.toml``): the anatomical
+#: moments Elliott et al. 2003 give at maximal external rotation, and the speeds of
+#: ``TrajectoryParams.physiology`` (Fleisig et al. 2003, peaks before impact).
 LITERATURE_MOMENTS = ("shoulder_internal_rotation", "elbow_varus")
-LITERATURE_SPEEDS = ("elbow_extension", "wrist_flexion", "shoulder_internal_rotation")
 
 
-def literature_comparison(d: Design) -> list:
-    """The design's peaks beside the measured serves: one row per quantity, ``{"quantity", "model",
-    "literature", "unit", "ratio", "band", "within", "source"}``.
+def _lit_row(lit, key: str, unit: str, quantity: str, model: float, model_time: float | None, model_frame: str) -> dict:
+    e = lit.entries[key]
+    ref = lit.number(key, unit)
+    return {"quantity": quantity, "event": lit.descriptor(key, "event"), "group": lit.descriptor(key, "group"),
+            "frame": lit.descriptor(key, "frame"), "sign": lit.descriptor(key, "sign"), "model_frame": model_frame,
+            "model": float(model), "model_time_before_impact_s": None if model_time is None else float(model_time),
+            "literature": ref, "unit": unit, "ratio": float(model) / ref, "source": e.source}
 
-    Moments (N m): the peak over the swing of the anatomical moment (:mod:`servelib.anatomy`, with
-    the hip drive's acceleration) beside Elliott, Fleisig, Nicholls & Escamilla 2003's group mean
-    for the player's sex (at maximal external rotation: a comparison of size, not of one instant),
-    band ``data/laws.toml`` plausibility ``ir_low..ir_high`` x the mean; the elbow varus moment only
-    on a chain with an elbow. Speeds (deg/s): the fastest |dq/dt| of the motion's joints
-    (``physiology.joints`` of the chain's inputs) beside Fleisig, Nicholls, Elliott & Escamilla
-    2003's men's means, band 1/f..f with f = plausibility ``speed_factor``.
+
+def literature_rows(r: pipeline.ServeResult, sex: str, bw_height: float) -> list:
+    """The swing ``r`` beside the measured serves, like with like (``data/literature.toml``: each
+    value's event, group, frame and sign): one row per quantity, ``{"quantity", "event", "group",
+    "frame", "sign", "model_frame", "model", "model_time_before_impact_s", "literature", "unit",
+    "ratio", "source"}``, the references of ``sex``'s group where the source gives one, else pooled.
+
+    * ``MER`` (Elliott et al. 2003's shoulder internal-rotation and elbow varus moments, Fleisig et
+      al. 2003's external-rotation angle): the model's value at its own maximal external rotation,
+      the sample of the largest trunk-referenced external rotation
+      (:func:`servelib.anatomy.mer_sample`, ``data/laws.toml`` [events]);
+    * ``peak of one sign`` (the horizontal-adduction moment, % of ``bw_height`` = body weight x
+      stature, N m): the largest value of that sign over the swing;
+    * ``peak before impact`` (Fleisig et al. 2003's speeds): the largest rate of the motion's sense
+      (``TrajectoryParams.physiology_sign``; a magnitude where it is 0) over the swing, which ends at
+      impact;
+    * ``impact`` (Reid, Elliott & Alderson 2007's racket speed, men only): the racket-head speed at
+      the last sample (the swing ends at impact).
     """
     from servelib import anatomy
 
-    r, sex = d.result, d.request.player.sex
-    lit, goals = load("literature"), load("laws")
-    lo, hi = goals.number("plausibility.ir_low", "1", 0.0, 10.0), goals.number("plausibility.ir_high", "1", 0.0, 10.0)
-    f = goals.number("plausibility.speed_factor", "1", 1.0, 10.0)
+    lit, ev = load("literature"), load("laws")
+    group = trajectory.SEX_GROUP[sex]
     T = float(r.t[-1])
+    before = lambda k: T - float(r.t[k])  # noqa: E731
     m = anatomy.anatomical_moments(r.model, r.body, r.q, r.qd, r.qdd, None if r.hip is None else r.hip.a_root(r.t, T))
-    rows = []
-    group = "men" if sex == "male" else "women"
+    er, _ = anatomy.trunk_external_rotation(r.model, r.q, r.chain,
+                                            np.deg2rad(ev.number("events.er_branch_low", "deg", -360.0, 360.0)))
+    k = anatomy.mer_sample(r.model, r.q, np.deg2rad(ev.number("events.mer_min_elbow_flexion", "deg", 0.0, 90.0)),
+                           r.chain, np.deg2rad(ev.number("events.er_branch_low", "deg", -360.0, 360.0)))
+    rows = [_lit_row(lit, "fleisig2003.posture.max_external_rotation", "deg", "shoulder external rotation at MER",
+                     np.rad2deg(er[k]), before(k), "trunk-referenced (servelib.anatomy.trunk_external_rotation)")]
     for name in LITERATURE_MOMENTS:
         v = getattr(m, name)
-        if v is None:
-            continue
-        ref = lit.number(f"elliott2003.{group}.{name}_moment", "N m")
-        peak = float(np.max(np.abs(v)))
-        rows.append({"quantity": f"{name.replace('_', ' ')} moment", "model": peak, "literature": ref, "unit": "N m",
-                     "ratio": peak / ref, "band": [lo, hi], "within": bool(lo <= peak / ref <= hi),
-                     "source": f"Elliott, Fleisig, Nicholls & Escamilla 2003, {group}"})
-    phys = trajectory.TrajectoryParams.for_model(r.model).physiology or {}
-    for name in LITERATURE_SPEEDS:
-        if name not in phys:
-            continue
-        ref, joints = phys[name]
-        peak = float(np.max(np.abs(r.qd[:, np.asarray(joints) - 1])))
-        rows.append({"quantity": f"{name.replace('_', ' ')} speed", "model": float(np.rad2deg(peak)),
-                     "literature": float(np.rad2deg(ref)), "unit": "deg/s", "ratio": peak / ref,
-                     "band": [1.0 / f, f], "within": bool(1.0 / f <= peak / ref <= f),
-                     "source": "Fleisig, Nicholls, Elliott & Escamilla 2003, men"})
+        if v is not None:
+            rows.append(_lit_row(lit, f"elliott2003.{group}.{name}_moment", "N m",
+                                 f"{name.replace('_', ' ')} moment at MER", v[k], before(k), "anatomical axes"))
+    had = 100.0 * m.shoulder_horizontal_adduction / bw_height
+    j = int(np.argmax(had))
+    rows.append(_lit_row(lit, f"elliott2003.{group}.shoulder_horizontal_adduction_moment", "% BW height",
+                         "shoulder horizontal adduction moment, peak", had[j], before(j), "thorax superior axis"))
+    tp = trajectory.TrajectoryParams.for_model(r.model, sex=sex)
+    for name, (_, joints) in (tp.physiology or {}).items():
+        sg = (tp.physiology_sign or {}).get(name, 0)
+        rate = np.rad2deg(r.qd[:, np.asarray(joints) - 1])
+        rate = np.abs(rate) if sg == 0 else sg * rate
+        i = int(np.unravel_index(np.argmax(rate), rate.shape)[0])
+        g = (tp.physiology_group or {})[name]
+        rows.append(_lit_row(lit, f"fleisig2003.peak_speed.{g}.{name}", "deg/s", f"{name.replace('_', ' ')} speed, peak",
+                             rate.max(), before(i), f"joint rate of theta{', theta'.join(map(str, joints))}"
+                             + (" (magnitude)" if sg == 0 else "")))
+    if group == lit.descriptor("reid2007.racket_speed", "group"):
+        rows.append(_lit_row(lit, "reid2007.racket_speed", "m/s", "racket-head speed at impact",
+                             np.linalg.norm(r.v_head[-1]), 0.0, "racket-head centre, world frame"))
     return rows
+
+
+def literature_comparison(d: Design) -> list:
+    """:func:`literature_rows` of the design for its player (sex, body weight x stature)."""
+    g = float(np.linalg.norm(load("body").array("gravity.g", "m/s^2", (3,))))
+    pl = d.request.player
+    return literature_rows(d.result, pl.sex, g * pl.mass * pl.height)
+
+
+def plausibility(d: Design) -> dict:
+    """Whether the design is plausible: ``{"plausible", "at_speed_cap_at_impact", "caps_deg_s",
+    "torque_limits"}``. A joint whose speed at impact reaches ``data/laws.toml``
+    plausibility.at_cap_fraction of its cap (the player's sex's caps, :class:`LawSettings`) sits at
+    its cap, and the design is then not plausible. The chains have no joint-torque limits (the
+    torques are results, compared with the literature), so only the speed caps decide."""
+    from servelib.laws import compare as lc
+
+    r = d.result
+    tp = trajectory.TrajectoryParams.for_model(r.model, sex=d.request.player.sex)
+    settings = laws.LawSettings.from_data(r.model, traj=tp)
+    frac = load("laws").number("plausibility.at_cap_fraction", "1", 0.0, 1.0)
+    at = lc.joints_at_cap(r.qd[-1], settings.speed_cap, frac)
+    return {"plausible": not at, "at_speed_cap_at_impact": [f"theta{j}" for j in at],
+            "caps_deg_s": {f"theta{j + 1}": float(np.rad2deg(c)) for j, c in enumerate(settings.speed_cap)
+                           if np.isfinite(c)},
+            "cap_fraction": frac, "torque_limits": "none (the chain has no joint-torque limits)"}
+
+
+def impact_posture_inputs(r: pipeline.ServeResult) -> dict:
+    """The impact angles the IK holds at its reference by weight (the chain file's ``ik.held``):
+    inputs of the design, not reconstructed results. ``{"theta<j>": {"value_deg", "reference_deg",
+    "weight", "source"}}``; empty on a chain that names none."""
+    from servelib.kinematics import load_chain
+
+    spec = load_chain(r.model.name)
+    if "ik.held" not in spec:
+        return {}
+    held = spec.int_array("ik.held", "1", (len(spec.entries["ik.held"].value),), 1, r.model.n_joints)
+    p = ik.IKParams.for_model(r.model)
+    w = spec.entries["ik.weights"].value
+    return {f"theta{j}": {"value_deg": float(np.rad2deg(r.posture.ik.q[j - 1])),
+                          "reference_deg": float(np.rad2deg(p.q_ref[j - 1])), "weight": float(w[j - 1]),
+                          "source": spec.entries["ik.held"].source} for j in held}
 
 
 def results(d: Design, provenance: dict | None = None) -> dict:
@@ -669,6 +734,8 @@ def results(d: Design, provenance: dict | None = None) -> dict:
            "bounce_point_court": to_paper_frame(r.launch.flight.bounce_point[:2], d.request.player).tolist(),
            "swing_outside_rom_deg": swing_outside_rom(r),
            "literature_comparison": literature_comparison(d),
+           "plausibility": plausibility(d),
+           "impact_posture_inputs": impact_posture_inputs(r),
            "serves": {d.request.name: entry}}
     if provenance is not None:
         out["provenance"] = provenance

@@ -280,14 +280,14 @@ def write_table1(rows: dict, out_dir, *, provenance: dict | None = None) -> tupl
 #: Columns of the law table: (results key path under serves.<serve>.laws.<law>, header, unit, digits).
 LAW_COLUMNS = (("T", "T", "s", 3), ("cost", "own cost", "-", ".4g"), ("iterations", "iterations", "1", 0),
                ("trunk_peak", "peak trunk |tau1..3|", "N m", 0),
-               ("anatomical_peak.shoulder_internal_rotation", "peak shoulder IR moment", "N m", 1),
-               ("shoulder_ir_ratio", "IR / 64.9 N m", "1", 2),
-               ("anatomical_peak.shoulder_horizontal_adduction_pct_bw_height", "peak horizontal adduction", "% BW height", 1),
+               ("anatomical_peak.shoulder_internal_rotation", "shoulder IR moment at MER", "N m", 1),
+               ("shoulder_ir_ratio", "IR at MER / 64.9 N m (Elliott et al. 2003, men, at MER)", "1", 2),
+               ("anatomical_peak.shoulder_horizontal_adduction_pct_bw_height", "peak horizontal adduction (+ adduction)", "% BW height", 1),
                ("anatomical_peak.wrist_flexion", "peak wrist flexion moment", "N m", 1),
                ("anatomical_peak.wrist_radial_deviation", "peak radial-deviation moment", "N m", 1),
                ("speed_ratio_max", "largest speed / Fleisig mean", "1", 2),
                ("sequence", "peak-speed times torso, arm, hand, racket", "ms before impact", 0),
-               ("goals_met", "goals met (IR band, trunk, speeds, sequence)", "-", 0))
+               ("goals_met", "goals met (IR band at MER, trunk, speeds, sequence, no joint at its cap at impact)", "-", 0))
 
 
 def _law_cell(L: dict, key: str):
@@ -298,7 +298,8 @@ def _law_cell(L: dict, key: str):
     if key == "goals_met":
         g = L["goals"]
         return "".join("y" if g[k] else "n" for k in ("shoulder_ir_in_band", "trunk_within_bound",
-                                                       "speeds_within_band", "proximal_to_distal"))
+                                                       "speeds_within_band", "proximal_to_distal",
+                                                       "no_joint_at_cap_at_impact"))
     v = L
     for part in key.split("."):
         v = v[part]

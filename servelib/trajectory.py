@@ -56,6 +56,28 @@ SWING_RULES = ("min_kinetic_effort",)
 DEFAULT_FROZEN = (11, 12)
 
 
+#: The group of measured subjects (``data/literature.toml`` descriptor ``group``) of each sex.
+SEX_GROUP = {"male": "men", "female": "women"}
+
+
+def measured_peak_speeds(sex: str = "male") -> dict:
+    """The measured peak joint speeds of Fleisig, Nicholls, Elliott & Escamilla 2003
+    (``data/literature.toml`` [fleisig2003.peak_speed.<group>]) for a player of ``sex``:
+    ``{motion: (deg/s, group, key)}``, the value of the sex's group (``men`` / ``women``) where the
+    source gives one, else the pooled group mean (the same for both sexes)."""
+    if sex not in SEX_GROUP:
+        raise InputError(f"sex must be one of {tuple(SEX_GROUP)}, got {sex!r}")
+    lit = load("literature")
+    out = {}
+    for group in ("pooled", SEX_GROUP[sex]):
+        for key in lit.keys(f"fleisig2003.peak_speed.{group}."):
+            if lit.descriptor(key, "group") != group:
+                raise DataFileError(f"{lit.path.name}: key '{key}' names group "
+                                    f"'{lit.descriptor(key, 'group')}' under [fleisig2003.peak_speed.{group}]")
+            out[key.split(".")[-1]] = (lit.number(key, "deg/s", 0.0, 1e5), group, key)
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Parameters
 # --------------------------------------------------------------------------------------------
@@ -83,7 +105,16 @@ class TrajectoryParams:
         OSQP iteration limit.
     physiology : dict
         ``name -> (peak speed rad/s, joint numbers tuple)`` (Fleisig, Nicholls, Elliott & Escamilla
-        2003, Sports Biomech 2(1):51-64; ``data/literature.toml``).
+        2003, Sports Biomech 2(1):51-64; ``data/literature.toml``) for the player's ``sex``: the
+        value of the sex's group where the source gives one, else the pooled value.
+    sex : str
+        ``"male"`` or ``"female"``: whose measured speeds ``physiology`` holds.
+    physiology_group : dict
+        ``name -> "men" | "women" | "pooled"``: the group each value of ``physiology`` is of.
+    physiology_sign : dict
+        ``name -> +1 | -1 | 0``: the measured motion's positive sense on its joints (``+1`` the
+        joint's positive sense, ``-1`` the opposite, ``0`` a magnitude: the chain file's
+        ``physiology.sign``, 0 where it gives none).
     """
 
     q_initial: np.ndarray
@@ -97,6 +128,9 @@ class TrajectoryParams:
     osqp_eps_rel: float = 1e-10
     osqp_max_iter: int = 100_000
     physiology: dict | None = None
+    sex: str = "male"
+    physiology_group: dict | None = None
+    physiology_sign: dict | None = None
 
     def __post_init__(self):
         q = as_finite_array("q_initial", self.q_initial)
@@ -134,7 +168,9 @@ class TrajectoryParams:
 
         ``joints``: the file holding the per-joint inputs (``preparation.q_initial``,
         ``joints.frozen``, ``physiology.joints``) of a chain of ``n_joints`` joints (default: the
-        trajectory file itself, the paper's chain); :meth:`for_model` passes a chain's file."""
+        trajectory file itself, the paper's chain); :meth:`for_model` passes a chain's file.
+        ``sex`` (``"male"`` default, or ``"female"``): whose measured peak speeds ``physiology``
+        holds (:func:`measured_peak_speeds`), and so whose caps the laws apply."""
         d = data if data is not None else load("trajectory")
         dj = d if joints is None else joints
         N = int(n_joints)
@@ -144,20 +180,22 @@ class TrajectoryParams:
         free = np.ones(N, dtype=bool)
         free[frozen - 1] = False
         n = d.integer("swing_time.sweep_n", "1", 2, 10_000)
-        lit = load("literature")
-        names = [k.split(".")[-1] for k in lit.keys("fleisig2003.peak_speed.")]
-        phys = {}
-        for nm in names:
+        speeds_sex = overrides.pop("sex", "male")
+        speeds = measured_peak_speeds(speeds_sex)
+        phys, groups, signs = {}, {}, {}
+        for nm, (ref, group, lkey) in speeds.items():
             key = f"physiology.joints.{nm}"
             if key not in dj:
                 raise DataFileError(f"{dj.path.name}: missing key '{key}' (joint numbers 1..{N} "
-                                    f"of {lit.path.name} fleisig2003.peak_speed.{nm})")
+                                    f"of literature.toml {lkey})")
             jl = dj.entries[key].value
             if not isinstance(jl, list) or not jl:
                 raise DataFileError(f"{dj.path.name}: key '{key}' must be a non-empty list of joint numbers "
                                     f"1..{N}, got {jl!r}")
             jt = tuple(int(j) for j in dj.int_array(key, "1", (len(jl),), 1, N))
-            phys[nm] = (np.deg2rad(lit.number(f"fleisig2003.peak_speed.{nm}", "deg/s", 0.0, 1e5)), jt)
+            phys[nm], groups[nm] = (np.deg2rad(ref), jt), group
+            sk = f"physiology.sign.{nm}"
+            signs[nm] = dj.integer(sk, "1", -1, 1) if sk in dj else 0
         t_lo, t_hi = d.number("swing_time.T_min", "s", 0.01, 5.0), d.number("swing_time.T_max", "s", 0.01, 5.0)
         s_lo, s_hi = d.number("swing_time.sweep_min", "s", 0.01, 5.0), d.number("swing_time.sweep_max", "s", 0.01, 5.0)
         for (a, b), (ka, kb) in (((t_lo, t_hi), ("T_min", "T_max")), ((s_lo, s_hi), ("sweep_min", "sweep_max"))):
@@ -172,6 +210,9 @@ class TrajectoryParams:
             sweep_T=np.linspace(s_lo, s_hi, n),
             extrapolation=d.number("evaluation.extrapolation", "s", 0.0, 1.0),
             physiology=phys,
+            sex=speeds_sex,
+            physiology_group=groups,
+            physiology_sign=signs,
         )
         kw.update(overrides)
         return cls(**kw)

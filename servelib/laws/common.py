@@ -140,7 +140,8 @@ class LawSettings:
                   traj: TrajectoryParams | None = None, **overrides) -> "LawSettings":
         """Read ``data/laws.toml``; ranges from ``data/ik.toml`` for ``model.convention`` (a chain
         with its own inputs: its ``[limits]``, :meth:`servelib.ik.IKParams.for_model`); caps from
-        ``data/literature.toml`` through ``TrajectoryParams.physiology`` x ``cap_factor``, the
+        ``data/literature.toml`` through ``TrajectoryParams.physiology`` (the player's sex's values
+        where the source gives them, else the pooled ones) x ``cap_factor``, the
         joints without a measured peak as the chain says (paper12: theta4, theta5 at
         ``limits.shoulder_plane_cap``; a chain file's ``[caps]``); torque scales per joint group
         (:data:`GROUPS`, or the chain file's ``[torque.groups]``)."""
@@ -159,7 +160,7 @@ class LawSettings:
         for name, (ref, joints) in (tp.physiology or {}).items():
             for j in joints:
                 cap[j - 1] = factor * ref
-                src[j - 1] = f"{factor:g} x Fleisig et al. 2003 {name}"
+                src[j - 1] = f"{factor:g} x Fleisig et al. 2003 {name} ({(tp.physiology_group or {}).get(name, 'pooled')})"
         plane = np.deg2rad(d.number("limits.shoulder_plane_cap", "deg/s", 1.0, 1e5))
         spec = load_chain(model.name) if own else None
         extra = {"shoulder_plane": (4, 5)} if spec is None else {
@@ -169,10 +170,11 @@ class LawSettings:
             if name == "shoulder_plane":
                 value, why = plane, "assumption (laws.toml limits.shoulder_plane_cap)"
             elif name in (tp.physiology or {}):
-                value, why = factor * tp.physiology[name][0], f"{factor:g} x Fleisig et al. 2003 {name} (by analogy)"
+                value, why = factor * tp.physiology[name][0], (f"{factor:g} x Fleisig et al. 2003 {name} "
+                                                               f"({(tp.physiology_group or {}).get(name, 'pooled')}, by analogy)")
             else:
                 raise InputError(f"caps.{name} of chain {model.name!r} must name shoulder_plane or a motion of "
-                                 f"fleisig2003.peak_speed {sorted(tp.physiology or {})}")
+                                 f"fleisig2003.peak_speed.<group> {sorted(tp.physiology or {})}")
             for j in joints:
                 if not np.isfinite(cap[j - 1]):
                     cap[j - 1] = value

@@ -5,16 +5,17 @@ For one serve and each law of :mod:`servelib.laws` (its own ``T``), sampled at t
 
 * ``tau`` (N m): the exact inverse dynamics of Sec. 5 (:func:`servelib.dynamics.inverse_dynamics`),
   with its inertial and gravity parts (Eqs. 30-31); peak ``|tau_j|`` per joint;
-* the anatomical moments of :func:`servelib.anatomy.anatomical_moments` (shoulder internal rotation,
-  horizontal adduction, wrist flexion, radial deviation), their peaks against
-  ``data/literature.toml`` (Elliott, Fleisig, Nicholls & Escamilla 2003);
+* the anatomical moments of :func:`servelib.anatomy.anatomical_moments` at the events
+  ``data/literature.toml`` gives them (Elliott, Fleisig, Nicholls & Escamilla 2003): shoulder
+  internal rotation (and elbow varus) at the swing's maximal external rotation
+  (:func:`servelib.anatomy.mer_sample`), the largest horizontal adduction (signed);
 * peak joint speeds ``|dq_j/dt|`` (rad/s) against the measured group means of Fleisig, Nicholls,
   Elliott & Escamilla 2003, per named motion (``data/trajectory.toml`` [physiology.joints]);
 * the kinematic sequence: the angular speed ``|omega_b| = |J_omega,b dq/dt|`` (Eq. 12) of each
   segment ``b`` of :data:`SEQUENCE`, and the time of its peak (a parabola through the largest sample
   and its neighbours; the segment's peak at an end of the swing stays at that sample);
-* the plausibility goals of ``data/laws.toml`` [plausibility] (shoulder internal-rotation band, trunk
-  torque bound, speed band, proximal-to-distal order).
+* the plausibility goals of ``data/laws.toml`` [plausibility] (shoulder internal-rotation band at
+  MER, trunk torque bound, speed band, proximal-to-distal order, no joint at its speed cap at impact).
 
 The figures and tables read these results (:meth:`LawComparison.as_dict`) and never recompute them.
 """
@@ -40,10 +41,14 @@ SEQUENCE = ("torso", "arm", "hand", "racket")
 class Plausibility:
     """The goals a plausible swing meets (``data/laws.toml`` [plausibility]) and the anchors.
 
-    ``ir_reference`` N m and ``hadd_reference`` % body weight x height (Elliott et al. 2003, men);
-    ``ir_band`` (lo, hi) factors of ``ir_reference``; ``trunk_max`` N m (peak |tau| of theta1..3);
-    ``speed_factor``: peak speed per named motion at most this x Fleisig et al. 2003's mean;
-    ``fleisig``: ``{name: (mean rad/s, joints)}``; ``bw_height``: body weight x stature, N m.
+    ``ir_reference`` N m (at maximal external rotation, MER) and ``hadd_reference`` % body weight
+    x height (peak of the adduction sign), Elliott et al. 2003, the group of ``sex``;
+    ``ir_band`` (lo, hi) factors of ``ir_reference`` for the model's moment at its own MER;
+    ``trunk_max`` N m (peak |tau| of theta1..3); ``speed_factor``: peak speed per named motion at
+    most this x Fleisig et al. 2003's mean (the sex's where the source gives one, else pooled);
+    ``fleisig``: ``{name: (mean rad/s, joints)}``; ``bw_height``: body weight x stature, N m;
+    ``at_cap_fraction``: a joint at least this fraction of its speed cap at impact is at its cap;
+    ``mer_min_elbow_flexion``, ``er_branch_low`` (rad): the MER detection (``data/laws.toml`` [events]).
     """
 
     ir_reference: float
@@ -53,18 +58,28 @@ class Plausibility:
     speed_factor: float
     fleisig: dict
     bw_height: float
+    at_cap_fraction: float = 0.99
+    mer_min_elbow_flexion: float = 0.0
+    er_branch_low: float = -np.pi / 2
+    sex: str = "male"
 
     @classmethod
     def from_data(cls, traj) -> "Plausibility":
+        """The goals for ``traj``'s player (``TrajectoryParams.sex``; paper12's subject of
+        data/body.toml is a man)."""
         d, lit, b = load("laws"), load("literature"), load("body")
-        return cls(ir_reference=lit.number("elliott2003.men.shoulder_internal_rotation_moment", "N m"),
-                   hadd_reference=lit.number("elliott2003.men.shoulder_horizontal_adduction_moment", "% BW height"),
+        group = {"male": "men", "female": "women"}[traj.sex]
+        return cls(ir_reference=lit.number(f"elliott2003.{group}.shoulder_internal_rotation_moment", "N m"),
+                   hadd_reference=lit.number(f"elliott2003.{group}.shoulder_horizontal_adduction_moment", "% BW height"),
                    ir_band=(d.number("plausibility.ir_low", "1", 0.0, 10.0), d.number("plausibility.ir_high", "1", 0.0, 10.0)),
                    trunk_max=d.number("plausibility.trunk_max", "N m", 1.0, 1e5),
                    speed_factor=d.number("plausibility.speed_factor", "1", 1.0, 10.0),
                    fleisig=dict(traj.physiology or {}),
                    bw_height=float(np.linalg.norm(b.array("gravity.g", "m/s^2", (3,))))
-                   * b.number("subject.mass", "kg") * b.number("subject.stature", "m"))
+                   * b.number("subject.mass", "kg") * b.number("subject.stature", "m"),
+                   at_cap_fraction=d.number("plausibility.at_cap_fraction", "1", 0.0, 1.0),
+                   mer_min_elbow_flexion=np.deg2rad(d.number("events.mer_min_elbow_flexion", "deg", 0.0, 90.0)),
+                   er_branch_low=np.deg2rad(d.number("events.er_branch_low", "deg", -360.0, 360.0)), sex=traj.sex)
 
 
 @dataclass(frozen=True)
@@ -94,6 +109,9 @@ class LawComparison:
     #: Segments of the kinematic sequence (:func:`sequence_of`) and joint groups (:func:`groups_of`).
     sequence: tuple = SEQUENCE
     groups: dict | None = None
+    #: The law's joint-speed caps (n_joints,), rad/s (:class:`LawSettings`), for the at-cap goal.
+    speed_cap: np.ndarray | None = None
+    chain_model: ChainModel | None = None
 
     @property
     def trunk_joints(self) -> np.ndarray:
@@ -114,16 +132,35 @@ class LawComparison:
         """max_t |dq_j/dt| (12,), rad/s."""
         return np.max(np.abs(self.qd), axis=0)
 
+    @property
+    def mer_index(self) -> int:
+        """The sample of maximal external rotation (:func:`servelib.anatomy.mer_sample`)."""
+        p = self.plausibility
+        return anatomy.mer_sample(self.chain_model, self.q, p.mer_min_elbow_flexion, self.chain, p.er_branch_low)
+
     def anatomical_peaks(self) -> dict:
-        """Peaks (N m): internal rotation (largest internal, + internal), |horizontal adduction|,
-        |wrist flexion|, |radial deviation|; and the horizontal adduction in % BW x height."""
-        m = self.moments
-        had = float(np.max(np.abs(m.shoulder_horizontal_adduction)))
-        return {"shoulder_internal_rotation": float(np.max(m.shoulder_internal_rotation)),
-                "shoulder_horizontal_adduction": had,
-                "shoulder_horizontal_adduction_pct_bw_height": 100.0 * had / self.plausibility.bw_height,
-                "wrist_flexion": float(np.max(np.abs(m.wrist_flexion))),
-                "wrist_radial_deviation": float(np.max(np.abs(m.wrist_radial_deviation)))}
+        """The moments (N m) at the events Elliott et al. 2003 report them: internal rotation at MER
+        (+ internal; and its largest internal value over the swing, ``..._peak``), the largest
+        horizontal adduction (+ adduction, signed: negative when the swing never adducts) and in %
+        BW x height; |wrist flexion|, |radial deviation| (peaks of either sign, no measured
+        reference); MER's time before impact (s)."""
+        m, k = self.moments, self.mer_index
+        had = float(np.max(m.shoulder_horizontal_adduction))
+        out = {"shoulder_internal_rotation": float(m.shoulder_internal_rotation[k]),
+               "shoulder_internal_rotation_peak": float(np.max(m.shoulder_internal_rotation)),
+               "mer_time_before_impact": float(self.t[-1] - self.t[k]),
+               "shoulder_horizontal_adduction": had,
+               "shoulder_horizontal_adduction_pct_bw_height": 100.0 * had / self.plausibility.bw_height,
+               "wrist_flexion": float(np.max(np.abs(m.wrist_flexion))),
+               "wrist_radial_deviation": float(np.max(np.abs(m.wrist_radial_deviation)))}
+        if m.elbow_varus is not None:
+            out["elbow_varus"] = float(m.elbow_varus[k])
+        return out
+
+    def at_cap(self) -> list:
+        """Joint numbers whose |speed| at impact is at least ``at_cap_fraction`` of the cap."""
+        return [] if self.speed_cap is None else joints_at_cap(self.qd[-1], self.speed_cap,
+                                                               self.plausibility.at_cap_fraction)
 
     def speed_ratios(self) -> dict:
         """``{motion: peak speed / Fleisig et al. 2003 mean}`` (1), the motion's fastest joint."""
@@ -139,7 +176,8 @@ class LawComparison:
         return {"shoulder_ir_in_band": bool(p.ir_band[0] <= ir <= p.ir_band[1]),
                 "trunk_within_bound": bool(trunk <= p.trunk_max),
                 "speeds_within_band": bool(max(self.speed_ratios().values(), default=0.0) <= p.speed_factor),
-                "proximal_to_distal": bool(all(a < b for a, b in zip(times, times[1:])))}
+                "proximal_to_distal": bool(all(a < b for a, b in zip(times, times[1:]))),
+                "no_joint_at_cap_at_impact": not self.at_cap()}
 
     def goal_values(self) -> dict:
         """The goals' settings as the results record them (``results.json`` ``plausibility``)."""
@@ -163,12 +201,21 @@ class LawComparison:
             "sequence_time": {b: float(self.sequence_time[b]) for b in self.sequence},
             "sequence_peak_speed": {b: float(np.max(self.segment_speed[b])) for b in self.sequence},
             "goals": self.goals(),
+            "plausible": all(self.goals().values()),
+            "at_speed_cap_at_impact": [f"theta{j}" for j in self.at_cap()],
         }
         if series:
             out.update(t=self.t.tolist(), q=self.q.tolist(), tau=self.torques.tau.tolist(),
                        tau_in=self.torques.tau_in.tolist(), tau_g=self.torques.tau_g.tolist(),
                        segment_speed={b: self.segment_speed[b].tolist() for b in self.sequence})
         return out
+
+
+def joints_at_cap(qd_impact, speed_cap, fraction: float) -> list:
+    """Joint numbers (1-based) whose |speed| at impact ``qd_impact`` (rad/s) reaches ``fraction``
+    of its finite cap ``speed_cap`` (rad/s)."""
+    qd, cap = np.abs(np.asarray(qd_impact, dtype=float)), np.asarray(speed_cap, dtype=float)
+    return [int(j) + 1 for j in np.flatnonzero(np.isfinite(cap) & (qd >= fraction * cap))]
 
 
 def sequence_of(model: ChainModel) -> tuple:
@@ -211,8 +258,9 @@ def peak_time(t, y) -> float:
 
 
 def law_comparison(model: ChainModel, body: dynamics.BodyParams, result: LawResult, samples: int,
-                   plausibility: Plausibility) -> LawComparison:
-    """Sample ``result`` at ``samples`` uniform times on ``[0, T]`` and evaluate it (module docstring)."""
+                   plausibility: Plausibility, speed_cap=None) -> LawComparison:
+    """Sample ``result`` at ``samples`` uniform times on ``[0, T]`` and evaluate it (module
+    docstring); ``speed_cap`` (rad/s, the law's :class:`LawSettings`) for the at-cap goal."""
     if not isinstance(result, LawResult):
         raise InputError(f"result must be a LawResult, got {type(result).__name__}")
     if int(samples) < 3:
@@ -228,4 +276,5 @@ def law_comparison(model: ChainModel, body: dynamics.BodyParams, result: LawResu
                          sequence_time={b: peak_time(t, w[b]) for b in seq}, result=result,
                          plausibility=plausibility, chain=st,
                          v_head=np.einsum("nij,nj->ni", head_jacobian(model, st), qd),
-                         sequence=seq, groups=groups_of(model))
+                         sequence=seq, groups=groups_of(model), chain_model=model,
+                         speed_cap=None if speed_cap is None else np.asarray(speed_cap, dtype=float))
