@@ -87,3 +87,81 @@ def test_anatomical_components_reproduce_the_joint_torques_where_the_axes_coinci
 def test_bad_shapes_raise(model, body):
     with pytest.raises(ValueError, match="share a shape"):
         anatomy.interface_wrenches(model, body, np.zeros((2, 12)), np.zeros((3, 12)), np.zeros((2, 12)))
+
+
+# --------------------------------------------------------------------------------------------------
+# Maximal external rotation, measured as Fleisig et al. measure it (forearm about the humerus,
+# relative to the trunk), against rotation products written out here
+# --------------------------------------------------------------------------------------------------
+ARM14 = ChainModel.from_data(chain="arm14")
+
+
+def _R(axis, a):
+    c, s = np.cos(a), np.sin(a)
+    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]), "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+
+
+def _arm14_by_hand(q_deg):
+    """Trunk anterior axis, humerus and forearm directions (world) of arm14 from the joint axes of
+    its file header (1 +z, 2 +x, 3 +y, 4 +z, 5 -y, 6 +z, 7 -y, 8 +z, 9 +x, 10 +z; the hanging
+    segments point -z), and the thumb (+x of the hand at zero)."""
+    q = np.deg2rad(q_deg)
+    axes = [("z", 1), ("x", 1), ("y", 1), ("z", 1), ("y", -1), ("z", 1), ("y", -1), ("z", 1), ("x", 1), ("z", 1),
+            ("x", 1), ("y", 1)]
+    R, frames = np.eye(3), []
+    for (ax, sg), a in zip(axes, q[:12]):
+        R = R @ _R(ax, sg * a)
+        frames.append(R)
+    down = np.array([0.0, 0.0, -1.0])
+    return frames[2] @ [0, 1, 0], frames[7] @ down, frames[9] @ down, frames[11] @ [1, 0, 0]
+
+
+def _er_by_hand(anterior, h, f):
+    fp = f - (f @ h) * h
+    r0 = anterior - (anterior @ h) * h
+    r0 /= np.linalg.norm(r0)
+    return np.rad2deg(np.arctan2(fp @ np.cross(h, r0), fp @ r0))
+
+
+def test_trunk_referenced_external_rotation_of_static_poses_by_hand():
+    """Arm abducted 90 deg in the frontal plane, elbow flexed 90 deg: the forearm points forward at
+    joint 8 = 0 (ER 0), up at joint 8 = -90 (ER 90) and back-and-up at -172 (ER 172), whatever the
+    trunk does (trunk-referenced). With the shoulder girdle protracted 20 and elevated 30 deg the
+    ISB angle of joint 8 (relative to the girdle) no longer equals the trunk-referenced ER: the
+    value is then the projection written out here."""
+    for q8, want in ((0.0, 0.0), (-90.0, 90.0), (-172.0, 172.0)):
+        for trunk in ((0, 0, 0), (40, -15, 20)):
+            q = np.zeros(14)
+            q[:3] = trunk
+            q[6], q[7], q[8] = 90.0, q8, 90.0
+            er, s = anatomy.trunk_external_rotation(ARM14, np.deg2rad(q)[None])
+            assert np.rad2deg(er[0]) == pytest.approx(want, abs=1e-9)
+            assert s[0] == pytest.approx(1.0, abs=1e-12)   # forearm normal to the humerus
+    q = np.zeros(14)
+    q[3], q[4], q[6], q[7], q[8] = 20.0, 30.0, 90.0, -172.0, 90.0
+    want = _er_by_hand(*_arm14_by_hand(q)[:3])
+    er, _ = anatomy.trunk_external_rotation(ARM14, np.deg2rad(q)[None])
+    assert np.rad2deg(er[0]) == pytest.approx(want % 360.0, abs=1e-9)
+    assert abs(want % 360.0 - 172.0) > 3.0          # the girdle moves the trunk-referenced angle
+
+
+def test_mer_of_a_hand_made_swing_is_at_its_known_instant():
+    """A swing whose external rotation peaks at a known sample: arm abducted 90 deg, elbow flexed
+    90 deg, joint 8 = -(120 + 60 exp(-((s - 0.37)/0.1)^2)) deg, so ER = -joint 8 peaks at s = 0.37
+    (sample 37 of 101) with 180 deg; the trunk turns and tilts meanwhile (rigidly carrying the
+    shoulder) and the elbow straightens to 5 deg at the end, where the angle is undefined and a
+    straight elbow's noise must not be taken for MER."""
+    s = np.linspace(0.0, 1.0, 101)
+    q = np.zeros((s.size, 14))
+    q[:, 0], q[:, 1], q[:, 2] = 40 * np.sin(3 * s), -20 * s, 25 * s ** 2
+    q[:, 6] = 90.0
+    q[:, 7] = -(120.0 + 60.0 * np.exp(-((s - 0.37) / 0.1) ** 2))
+    q[:, 8] = np.where(s < 0.9, 90.0, 90.0 - 850.0 * (s - 0.9))
+    q[-3:, 7] = [-330.0, 10.0, -200.0]    # straight-elbow samples with arbitrary rotation
+    er, sin_elbow = anatomy.trunk_external_rotation(ARM14, np.deg2rad(q))
+    ok = s < 0.9
+    np.testing.assert_allclose(np.rad2deg(er[ok]), -q[ok, 7], atol=1e-9)
+    assert anatomy.mer_sample(ARM14, np.deg2rad(q), np.deg2rad(20.0)) == 37
+    with pytest.raises(Exception, match="maximal external rotation is undefined"):
+        anatomy.mer_sample(ARM14, np.deg2rad(q[-2:]), np.deg2rad(20.0))

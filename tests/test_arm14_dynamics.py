@@ -532,3 +532,41 @@ def test_body_split_sums_to_the_torques_with_a_moving_hip(body14):
     assert np.abs(sum(p.tau for p in parts.values()) - total.tau).max() <= 1e-12 * np.abs(total.tau).max()
     # the torso is moved by the trunk joints 1-3 only: its share is zero on the others
     assert np.abs(parts["torso"].tau[:, 3:]).max() <= 1e-12 * np.abs(total.tau).max()
+
+
+def test_moments_at_mer_of_a_design_equal_pinocchios_joint_forces(pin14):
+    """The moments set beside Elliott et al. 2003 (at maximal external rotation) on a designed arm14
+    swing (man, flat serve, torque law) equal Pinocchio's joint forces (``rnea``, then ``data.f``)
+    at the MER sample: the internal-rotation moment is the z component (humeral long axis) of the
+    force through joint 8, the varus moment the y component through joint 9 (frame after
+    flexion). The hip drive's vertical acceleration a enters Pinocchio as the gravity g - a (the
+    same uniform acceleration of every body)."""
+    from servelib import anatomy, serve
+    from servelib.params import load
+
+    pm, pd, idx, _ = pin14
+    req = serve.ServeRequest.from_dict({"ball": {"speed": 50}, "aim": {"target": "T"},
+                                        "player": {"height": 1.85, "mass": 80},
+                                        "model": {"chain": "arm14", "law": "torque"}})
+    d = serve.solve(req)
+    r = d.result
+    ev = load("laws")
+    k = anatomy.mer_sample(r.model, r.q, np.deg2rad(ev.number("events.mer_min_elbow_flexion", "deg")),
+                           branch_low=np.deg2rad(ev.number("events.er_branch_low", "deg")))
+    assert 0 < k < len(r.t) - 1                      # MER inside the swing, not at an end
+    rows = {row["quantity"]: row for row in serve.literature_comparison(d)}
+    g0 = pm.gravity.linear.copy()
+    try:
+        pm.gravity.linear = np.asarray(r.body.g, float) - r.hip.a_root(r.t, float(r.t[-1]))[k]
+        x = np.empty((3, pm.nq))
+        x[:, idx] = r.q[k], r.qd[k], r.qdd[k]
+        pin.rnea(pm, pd, x[0], x[1], x[2])
+        ir = pd.f[pm.getJointId("joint_8")].angular[2]
+        varus = pd.f[pm.getJointId("joint_9")].angular[1]
+    finally:
+        pm.gravity.linear = g0
+    assert rows["shoulder internal rotation moment at MER"]["model"] == pytest.approx(ir, rel=1e-9, abs=1e-9)
+    assert rows["elbow varus moment at MER"]["model"] == pytest.approx(varus, rel=1e-9, abs=1e-9)
+    assert rows["shoulder internal rotation moment at MER"]["event"] == "MER"
+    assert rows["shoulder internal rotation moment at MER"]["model_time_before_impact_s"] == pytest.approx(
+        r.t[-1] - r.t[k])

@@ -74,7 +74,7 @@ DATA_CASES = [
     ("trajectory", "physiology.joints.elbow_extension", "7", r"'physiology.joints.elbow_extension' must be a non-empty list of joint numbers 1..12, got 7"),
     ("trajectory", "physiology.joints.wrist_flexion", "[9.5, 10]", r"'physiology.joints.wrist_flexion' must be a list of integers"),
     ("trajectory", "physiology.joints.trunk_tilt", "[1, 13]", r"'physiology.joints.trunk_tilt' has values outside the allowed range \[1, 12\]"),
-    ("literature", "fleisig2003.peak_speed.elbow_extension", "-1.0", r"'fleisig2003.peak_speed.elbow_extension' = -1 deg/s is outside"),
+    ("literature", "fleisig2003.peak_speed.pooled.elbow_extension", "-1.0", r"'fleisig2003.peak_speed.pooled.elbow_extension' = -1 deg/s is outside"),
     ("trajectory", "preparation.q_initial", "10.0", r"'preparation.q_initial' must have shape \(12,\), got \(\)"),
     ("trajectory", "preparation.q_initial", "[0.0, 0.0]", r"'preparation.q_initial' must have shape \(12,\), got \(2,\)"),
     ("pipeline", "sampling.samples", "3.7", r"pipeline.toml: key 'sampling.samples' must be an integer, got 3.7"),

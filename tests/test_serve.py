@@ -420,23 +420,66 @@ def test_package_level_design_takes_a_request_a_dict_or_a_toml_path(tmp_path):
 
 
 def test_literature_comparison_on_arm14_against_the_joint_torques():
-    """On arm14 the shoulder's internal-rotation axis is joint 8's axis, so the moment's peak equals
-    the peak |tau_8| of the virtual-power projection (an independent path: interface wrenches vs
-    inverse dynamics); the references are the women's means of data/literature.toml for a woman;
-    the speeds are the mapped joints' peaks."""
+    """On arm14 the shoulder's internal-rotation axis is joint 8's axis, so the moment at maximal
+    external rotation equals tau_8 of the virtual-power projection at the MER sample (an
+    independent path: interface wrenches vs inverse dynamics); the references are the women's means
+    of data/literature.toml for a woman (pooled where the source pools); the speeds are the mapped
+    joints' signed peaks (elbow extension = the largest negative rate of joint 9, flexion positive)."""
+    from servelib import anatomy
+
     req = serve.ServeRequest.from_dict({"ball": {"speed": 45, "topspin_rpm": 800, "sidespin_rpm": 2500},
                                         "aim": {"target": "wide"}, "player": {"height": 1.70, "mass": 60, "sex": "female"},
                                         "model": {"chain": "arm14", "law": "min_jerk"}})
     d = serve.solve(req)
     rows = {row["quantity"]: row for row in serve.literature_comparison(d)}
     lit = load("literature")
-    ir = rows["shoulder internal rotation moment"]
+    ir = rows["shoulder internal rotation moment at MER"]
     assert ir["literature"] == lit.number("elliott2003.women.shoulder_internal_rotation_moment", "N m")
-    assert ir["model"] == pytest.approx(np.abs(d.result.torques.tau[:, 7]).max(), rel=1e-9)
+    assert (ir["event"], ir["group"]) == ("MER", "women")
+    k = anatomy.mer_sample(d.result.model, d.result.q, np.deg2rad(load("laws").number("events.mer_min_elbow_flexion", "deg")),
+                           branch_low=np.deg2rad(load("laws").number("events.er_branch_low", "deg")))
+    assert ir["model"] == pytest.approx(d.result.torques.tau[k, 7], rel=1e-9)
     assert ir["ratio"] == pytest.approx(ir["model"] / ir["literature"], rel=1e-15)
-    assert rows["elbow varus moment"]["literature"] == lit.number("elliott2003.women.elbow_varus_moment", "N m")
-    el = rows["elbow extension speed"]
-    assert el["model"] == pytest.approx(np.rad2deg(np.abs(d.result.qd[:, 8]).max()), rel=1e-12)
-    assert el["literature"] == pytest.approx(lit.number("fleisig2003.peak_speed.elbow_extension", "deg/s"), rel=1e-12)
-    lo, hi = el["band"]
-    assert el["within"] == (lo <= el["ratio"] <= hi) and hi == pytest.approx(1.0 / lo)
+    assert rows["elbow varus moment at MER"]["literature"] == lit.number("elliott2003.women.elbow_varus_moment", "N m")
+    el = rows["elbow extension speed, peak"]
+    assert el["model"] == pytest.approx(np.rad2deg(-d.result.qd[:, 8]).max(), rel=1e-12)
+    assert el["literature"] == pytest.approx(lit.number("fleisig2003.peak_speed.pooled.elbow_extension", "deg/s"), rel=1e-12)
+    assert (el["event"], el["group"]) == ("peak before impact", "pooled")
+    assert "racket-head speed at impact" not in rows     # Reid et al.'s reference group is men only
+
+
+@pytest.mark.parametrize("sex, height, mass, group", [("male", 1.85, 80, "men"), ("female", 1.70, 60, "women")])
+def test_a_player_is_compared_with_and_capped_at_the_own_sex(sex, height, mass, group):
+    """One design per sex (arm14, torque law, flat serve at the sex's measured ball speed order):
+    every row takes the reference of the player's group where data/literature.toml gives one (read
+    here with tomllib), else the pooled value; the shoulder internal-rotation cap is 1.9 x the
+    sex's measured peak (2420 / 1370 deg/s); results.json says whether a joint sits at its cap."""
+    import tomllib
+
+    from servelib.params import data_dir
+
+    raw = tomllib.loads((data_dir() / "literature.toml").read_text())
+    speed = 50 if sex == "male" else 38
+    req = serve.ServeRequest.from_dict({"ball": {"speed": speed}, "aim": {"target": "T"},
+                                        "player": {"height": height, "mass": mass, "sex": sex},
+                                        "model": {"chain": "arm14", "law": "torque"}})
+    d = serve.solve(req)
+    rows = {row["quantity"]: row for row in serve.literature_comparison(d)}
+    el = raw["elliott2003"][group]
+    assert rows["shoulder internal rotation moment at MER"]["literature"] == el["shoulder_internal_rotation_moment"]["value"]
+    assert rows["elbow varus moment at MER"]["literature"] == el["elbow_varus_moment"]["value"]
+    assert rows["shoulder horizontal adduction moment, peak"]["literature"] == el["shoulder_horizontal_adduction_moment"]["value"]
+    assert rows["shoulder horizontal adduction moment, peak"]["event"] == "peak of one sign"
+    fl = raw["fleisig2003"]["peak_speed"]
+    ir = rows["shoulder internal rotation speed, peak"]
+    assert (ir["literature"], ir["group"]) == (fl[group]["shoulder_internal_rotation"]["value"], group)
+    for name in fl["pooled"]:
+        row = rows[f"{name.replace('_', ' ')} speed, peak"]
+        assert (row["literature"], row["group"]) == (fl["pooled"][name]["value"], "pooled")
+    cap = load("laws").number("limits.cap_factor", "1") * fl[group]["shoulder_internal_rotation"]["value"]
+    pl = serve.plausibility(d)
+    assert pl["caps_deg_s"]["theta8"] == pytest.approx(cap, rel=1e-12)
+    at = [j for j in range(14) if abs(d.result.qd[-1, j]) >= pl["cap_fraction"] * np.deg2rad(pl["caps_deg_s"].get(f"theta{j + 1}", np.inf))]
+    assert pl["at_speed_cap_at_impact"] == [f"theta{j + 1}" for j in at]
+    assert pl["plausible"] == (not at)
+    assert np.rad2deg(np.abs(d.result.qd[:, 7]).max()) <= cap * (1 + 1e-6)

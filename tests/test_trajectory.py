@@ -609,7 +609,7 @@ def test_choose_T_on_a_single_point_interval(model, params):
 
 
 def test_physiology_peak_speed_range_in_the_data_file(data_copy):
-    """The measured peak speeds (data/literature.toml [fleisig2003.peak_speed]) are read with their
+    """The measured peak speeds (data/literature.toml [fleisig2003.peak_speed.<group>]) are read with their
     range: 1e5 deg/s is accepted, 2e5 deg/s is a DataFileError naming the key."""
     import re
 
@@ -617,11 +617,31 @@ def test_physiology_peak_speed_range_in_the_data_file(data_copy):
 
     path = data_copy / "literature.toml"
     text = path.read_text()
-    pat = re.compile(r"(?ms)(^\[fleisig2003\.peak_speed\]\s*\n\s*(\w+) = \{ value = )[^,]+")
+    pat = re.compile(r"(?ms)(^\[fleisig2003\.peak_speed\.pooled\]\s*\n\s*(\w+) = \{ value = )[^,]+")
     m = pat.search(text)
     assert m
     path.write_text(pat.sub(r"\g<1>100000.0", text, count=1))
     TrajectoryParams.from_data()
     path.write_text(pat.sub(r"\g<1>200000.0", text, count=1))
-    with pytest.raises(DataFileError, match=f"fleisig2003.peak_speed.{m.group(2)}"):
+    with pytest.raises(DataFileError, match=f"fleisig2003.peak_speed.pooled.{m.group(2)}"):
         TrajectoryParams.from_data()
+
+
+def test_measured_peak_speeds_by_sex_against_the_data_file(data_copy):
+    """Fleisig et al. 2003 give shoulder internal rotation by sex (2420 / 1370 deg/s) and the other
+    speeds for the pooled group: a woman's physiology holds the women's IR and the pooled rest, a
+    man's the men's IR, read here from the file with tomllib; each value is labelled with its group."""
+    import tomllib
+
+    raw = tomllib.loads((data_copy / "literature.toml").read_text())["fleisig2003"]["peak_speed"]
+    for sex, group in (("male", "men"), ("female", "women")):
+        p = TrajectoryParams.from_data(sex=sex)
+        assert p.sex == sex
+        for name, (ref, _) in p.physiology.items():
+            want = raw[group][name] if name in raw[group] else raw["pooled"][name]
+            assert np.rad2deg(ref) == pytest.approx(want["value"], rel=1e-12)
+            assert p.physiology_group[name] == want["group"]
+    assert raw["men"]["shoulder_internal_rotation"]["value"] == 2420.0
+    assert raw["women"]["shoulder_internal_rotation"]["value"] == 1370.0
+    with pytest.raises(InputError, match="sex must be one of"):
+        TrajectoryParams.from_data(sex="other")
