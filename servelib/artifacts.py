@@ -95,7 +95,8 @@ def write_artifacts(res: PipelineResult, out, recordings, *, provenance: dict, r
     if "laws_compared" in results:
         written += tables.write_laws_table(results, out / "tables", provenance=content)
         by_law = ledger.evaluate_claims_by_law(results)
-    written.append(ledger.write_claims(ledger.evaluate_claims(results), out, mode=mode, by_law=by_law))
+    written.append(ledger.write_claims(ledger.evaluate_claims(results), out, mode=mode, by_law=by_law,
+                                       plausible=ledger.law_plausibility(results)))
     written += resultset.write(out, results)
     written.append(_write_json(out / ENVIRONMENT, environment(provenance)))
     if not with_recordings:

@@ -858,10 +858,29 @@ def assumption_entries() -> list[tuple[str, object]]:
     return [(stem, e) for stem, e in all_entries() if e.origin in ("assumption", "literature")]
 
 
-def claims_markdown(rows: list[ClaimRow], mode: str | None = None, by_law: dict | None = None) -> str:
+def law_plausibility(results: dict) -> dict:
+    """``{law: True | False | None}``: whether every serve's swing under that law meets the
+    plausibility goals (``serves.<serve>.laws.<law>.plausible``, :mod:`servelib.laws.compare`:
+    among them, no joint at its speed cap at impact); ``None`` where the results do not say."""
+    out = {}
+    for law in results.get("laws_compared") or []:
+        v = [(r.get("laws") or {}).get(law, {}).get("plausible") for r in results["serves"].values()]
+        out[law] = None if any(x is None for x in v) else all(v)
+    return out
+
+
+def law_column(law: str, plausible: bool | None) -> str:
+    """The header of a law column: ``under law X (plausibility: met / not met)``."""
+    return f"under law {law}" + ("" if plausible is None else f" (plausibility: {'met' if plausible else 'not met'})")
+
+
+def claims_markdown(rows: list[ClaimRow], mode: str | None = None, by_law: dict | None = None,
+                    plausible: dict | None = None) -> str:
     """The text of ``paper/claims.md`` (deterministic: no dates); ``by_law``
-    (:func:`evaluate_claims_by_law`) adds a status column per trajectory law."""
+    (:func:`evaluate_claims_by_law`) adds a status column per trajectory law, headed with whether
+    the law's swings are plausible (``plausible``, :func:`law_plausibility`)."""
     by_law = by_law or {}
+    plausible = plausible or {}
     counts = {s: sum(r.status == s for r in rows) for s in STATUSES}
     off = [r for r in rows if not r.as_expected]
     out = ["# Claims ledger", "",
@@ -879,10 +898,13 @@ def claims_markdown(rows: list[ClaimRow], mode: str | None = None, by_law: dict 
            *(["Law columns: the status of each claim when the swing follows that trajectory law "
               "(`servelib.laws`, each law its own T; the ball, impact and Table 1 claims do not depend on the "
               "swing). Claims kept (reproduced or by construction) per law: "
-              + ", ".join(f"{law} {n} of {len(rows)}" for law, n in surviving(by_law).items()) + ".", ""]
+              + ", ".join(f"{law} {n} of {len(rows)}" for law, n in surviving(by_law).items()) + ". A law "
+              "column is a verdict under a plausible swing only where its header says the plausibility goals are "
+              "met (servelib.laws.compare: shoulder moment at maximal external rotation, trunk torque, speeds, "
+              "sequence, no joint at its speed cap at impact).", ""]
              if by_law else []),
            "| id | where | published | regenerated | threshold | status | "
-           + "".join(f"under {law} | " for law in by_law) + "reason |",
+           + "".join(f"{law_column(law, plausible.get(law))} | " for law in by_law) + "reason |",
            "|---|---|---|---|---|---|" + "---|" * len(by_law) + "---|"]
     for i, r in enumerate(rows):
         st = r.verdict if r.as_expected else f"**{r.verdict}** (expected {r.expected})"
@@ -901,12 +923,13 @@ def claims_markdown(rows: list[ClaimRow], mode: str | None = None, by_law: dict 
     return "\n".join(out) + "\n"
 
 
-def write_claims(rows: list[ClaimRow], out_dir, *, mode: str | None = None, by_law: dict | None = None) -> Path:
+def write_claims(rows: list[ClaimRow], out_dir, *, mode: str | None = None, by_law: dict | None = None,
+                 plausible: dict | None = None) -> Path:
     """Write ``<out_dir>/claims.md`` atomically (temporary file, then rename). Returns its path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "claims.md"
-    text = claims_markdown(rows, mode, by_law)
+    text = claims_markdown(rows, mode, by_law, plausible)
     atomic_write_text(path, text)
     return path
 

@@ -854,17 +854,16 @@ def summary_line(d: Design) -> str:
             f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s, "
             f"hip {r.posture.ik.hip_height:.2f} m, racket head "
             f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; ")
+    pl = plausibility(d)
+    verdict = ("; plausible" if pl["plausible"] else
+               f"; NOT PLAUSIBLE: {', '.join(pl['at_speed_cap_at_impact'])} at its speed cap at impact")
     if r.model.name == DEFAULT_CHAIN:
-        return head + f"peak |tau| theta6 {peak[5]:.1f}, theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m"
-    from servelib import anatomy
-
-    m = anatomy.anatomical_moments(r.model, r.body, r.q, r.qd, r.qdd,
-                                   None if r.hip is None else r.hip.a_root(r.t, float(r.t[-1])))
-    parts = [f"{name.replace('_', ' ')} {float(np.max(np.abs(v))):.1f}"
-             for name, v in (("shoulder_internal_rotation", m.shoulder_internal_rotation),
-                             ("elbow_varus", m.elbow_varus)) if v is not None]
+        return head + f"peak |tau| theta6 {peak[5]:.1f}, theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m" + verdict
+    rows = {row["quantity"]: row for row in literature_comparison(d)}
+    parts = [f"{name} {rows[name + ' moment at MER']['model']:.1f}" for name in
+             (n.replace("_", " ") for n in LITERATURE_MOMENTS) if name + " moment at MER" in rows]
     rise = "" if r.hip is None else f", hip drive {r.hip.h_impact - r.hip.h_start:.2f} m"
-    return head + f"peak moments {', '.join(parts)} N m{rise}"
+    return head + f"moments at MER {', '.join(parts)} N m{rise}" + verdict
 
 
 def main_progress(line: str) -> None:

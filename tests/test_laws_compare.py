@@ -52,7 +52,13 @@ def test_anatomical_peaks_are_servelib_anatomy_on_the_samples(case, law):
     q, qd, qdd = c.result.evaluate(np.linspace(0.0, c.T, SAMPLES))
     A = anatomy.anatomical_moments(model, body, q, qd, qdd)
     a = c.anatomical_peaks()
-    assert a["shoulder_internal_rotation"] == pytest.approx(float(A.shoulder_internal_rotation.max()), rel=1e-12)
+    # Elliott et al. 2003 report the moment at maximal external rotation: the model's own MER sample
+    k = anatomy.mer_sample(model, q, c.plausibility.mer_min_elbow_flexion, branch_low=c.plausibility.er_branch_low)
+    assert a["shoulder_internal_rotation"] == pytest.approx(float(A.shoulder_internal_rotation[k]), rel=1e-12)
+    assert a["shoulder_internal_rotation_peak"] == pytest.approx(float(A.shoulder_internal_rotation.max()), rel=1e-12)
+    assert a["mer_time_before_impact"] == pytest.approx(c.T * (1 - k / (SAMPLES - 1)), abs=1e-12)
+    # the peak of the adduction sign, signed (not the largest magnitude of either sign)
+    assert a["shoulder_horizontal_adduction"] == pytest.approx(float(A.shoulder_horizontal_adduction.max()), rel=1e-12)
     assert a["wrist_flexion"] == pytest.approx(float(np.abs(A.wrist_flexion).max()), rel=1e-12)
     tau = dynamics.inverse_dynamics(model, body, q, qd, qdd).tau
     assert c.as_dict(series=False)["trunk_peak"] == pytest.approx(float(np.abs(tau[:, :3]).max()), rel=1e-12)
@@ -102,12 +108,23 @@ def test_ledger_evaluates_a_claim_on_each_laws_series():
     assert [r.status for r in by["paper"]] == ["reproduced", "reproduced"]
     assert [r.status for r in by["torque"]] == ["differs", "differs"]
     assert by["torque"][0].as_expected and not by["torque"][1].as_expected    # expected_by_law
-    md = ledger.claims_markdown(main, "paper", by)
+    md = ledger.claims_markdown(main, "paper", by, {"paper": None, "torque": False})
     head = next(line for line in md.splitlines() if line.startswith("| id |"))
-    assert "under paper" in head and "under torque" in head
+    assert "under law paper |" in head and "under law torque (plausibility: not met) |" in head
     row = next(line for line in md.splitlines() if line.startswith("| `peak7b`"))
     assert "**differs** (expected reproduced)" in row
     assert ledger.surviving(by) == {"paper": 2, "torque": 0}
+
+
+def test_law_plausibility_is_met_only_when_every_serve_meets_it():
+    r = _results()
+    assert ledger.law_plausibility(r) == {"paper": None, "torque": None}
+    r["serves"]["flat"]["laws"]["paper"]["plausible"] = True
+    r["serves"]["flat"]["laws"]["torque"]["plausible"] = False
+    r["serves"]["slice"] = {"laws": {"paper": {"plausible": True}, "torque": {"plausible": True}}}
+    assert ledger.law_plausibility(r) == {"paper": True, "torque": False}
+    assert ledger.law_column("torque", False) == "under law torque (plausibility: not met)"
+    assert ledger.law_column("paper", True) == "under law paper (plausibility: met)"
 
 
 def test_law_results_without_the_law_names_it():

@@ -530,7 +530,7 @@ def test_angle_profile_thresholds(k, status):
         assert st[cid].tolerance == "≤ 0.25"
 
 
-@pytest.mark.parametrize("slice_change,status", [(0.1, "reproduced"), (0.0, "differs"), (-0.1, "differs")])
+@pytest.mark.parametrize("slice_change,status", [(0.1, "holds by construction"), (0.0, "differs"), (-0.1, "differs")])
 def test_angle_increase_threshold(slice_change, status):
     """theta7 rises 30 deg for flat and kick; the slice's net change is +0.1, 0 or -0.1 deg (a bump
     mid-swing does not count: the trend is the net change; no change is no increase)."""
@@ -687,11 +687,13 @@ def test_status_and_ranking_fields_are_checked(tmp_path, old, new, match):
 
 def test_by_construction_claims_name_their_input():
     """The claims an input enforces: the prescribed speeds, the frozen grip, the IK's face normal,
-    the T interval and the KKT equality (21 rows); nothing else."""
+    the T interval, the KKT equality (21 rows) and the end postures that fix theta_7's net change
+    (theta7_increases); nothing else."""
     enforced = {c["id"] for c in ledger.load_claims() if c.get("enforced_by")}
     want = ({f"speed.{s}" for s in SERVES} | {f"table1.{s}.theta{j}" for s in SERVES for j in (11, 12)}
-            | {f"{k}.{s}" for k in ("normal_dot", "swing_time", "kkt_residual", "residual_flat_in_T") for s in SERVES})
-    assert enforced == want and len(want) == 21
+            | {f"{k}.{s}" for k in ("normal_dot", "swing_time", "kkt_residual", "residual_flat_in_T") for s in SERVES}
+            | {"theta7_increases"})
+    assert enforced == want and len(want) == 22
 
 
 def test_claims_files_stand_alone():

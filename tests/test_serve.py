@@ -482,4 +482,7 @@ def test_a_player_is_compared_with_and_capped_at_the_own_sex(sex, height, mass, 
     at = [j for j in range(14) if abs(d.result.qd[-1, j]) >= pl["cap_fraction"] * np.deg2rad(pl["caps_deg_s"].get(f"theta{j + 1}", np.inf))]
     assert pl["at_speed_cap_at_impact"] == [f"theta{j + 1}" for j in at]
     assert pl["plausible"] == (not at)
+    assert serve.results(d)["plausibility"] == pl
+    line = serve.summary_line(d)
+    assert line.endswith("; plausible") if not at else "NOT PLAUSIBLE: " + ", ".join(pl["at_speed_cap_at_impact"]) in line
     assert np.rad2deg(np.abs(d.result.qd[:, 7]).max()) <= cap * (1 + 1e-6)

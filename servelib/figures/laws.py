@@ -4,8 +4,9 @@
 Both read the ``results.json`` object (``serves.<serve>.laws.<law>``, written by
 :meth:`servelib.laws.compare.LawComparison.as_dict`) and only draw.
 
-* :func:`law_comparison_figure`: per law (x) and serve (bars), the peak shoulder internal-rotation
-  moment as a multiple of Elliott et al. 2003's 64.9 N m (band of data/laws.toml shaded), the peak
+* :func:`law_comparison_figure`: per law (x, named with its plausibility verdict) and serve (bars),
+  the shoulder internal-rotation moment at the swing's maximal external rotation as a multiple of
+  Elliott et al. 2003's mean at MER (band of data/laws.toml shaded), the peak
   trunk torque |tau_1..3| (N m, log axis, bound dashed) and the largest peak joint speed as a
   multiple of Fleisig et al. 2003's mean for that motion (band dashed).
 * :func:`kinematic_sequence_figure`: the coaches' kinematic-sequence plot, one panel per law (rows)
@@ -52,6 +53,13 @@ def _laws_of(results: dict) -> tuple[list, list]:
     return serves, names
 
 
+def _plausibility_label(results: dict, serves: list, law: str) -> str:
+    """The law's name with its verdict: ``"torque (not plausible)"`` when a serve's swing misses a
+    plausibility goal (among them: a joint at its speed cap at impact)."""
+    ok = [results["serves"][s]["laws"][law].get("plausible") for s in serves]
+    return law if any(v is None for v in ok) else f"{law} ({'plausible' if all(ok) else 'not plausible'})"
+
+
 def law_comparison_figure(results: dict, goals: dict):
     """The ``lawComparison`` figure; ``goals``: ``{"ir_band": (lo, hi), "trunk_max": N m,
     "speed_factor": 1}`` (data/laws.toml [plausibility]). Returns ``(fig, axes)``."""
@@ -59,7 +67,7 @@ def law_comparison_figure(results: dict, goals: dict):
     fig, axes = figure(1, 3, width="double", aspect=0.36)
     x = np.arange(len(names))
     wbar = 0.8 / len(serves)
-    panels = (("shoulder_ir_ratio", "peak shoulder IR moment\n/ 64.9 N m (Elliott 2003)", False),
+    panels = (("shoulder_ir_ratio", "shoulder IR moment at MER\n/ Elliott 2003 at MER", False),
               ("trunk_peak", r"peak trunk $|\tau_{1..3}|$ (N m)", True),
               ("speed_ratio_max", "largest peak joint speed\n/ Fleisig 2003 mean", False))
     for ax, (key, label, log) in zip(axes, panels):
@@ -67,7 +75,7 @@ def law_comparison_figure(results: dict, goals: dict):
             L = results["serves"][s]["laws"]
             vals = [max(L[n]["speed_ratio_fleisig"].values()) if key == "speed_ratio_max" else L[n][key] for n in names]
             ax.bar(x + (k - (len(serves) - 1) / 2) * wbar, vals, wbar, color=SERVE_COLORS[s], label=s)
-        ax.set_xticks(x, names, rotation=30, ha="right")
+        ax.set_xticks(x, [_plausibility_label(results, serves, n) for n in names], rotation=30, ha="right")
         ax.set_ylabel(label)
         if log:
             ax.set_yscale("log")
