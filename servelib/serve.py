@@ -856,7 +856,8 @@ def summary_line(d: Design) -> str:
             f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; ")
     pl = plausibility(d)
     verdict = ("; plausible" if pl["plausible"] else
-               f"; NOT PLAUSIBLE: {', '.join(pl['at_speed_cap_at_impact'])} at its speed cap at impact")
+               f"; NOT PLAUSIBLE: {', '.join(pl['at_speed_cap_at_impact'])} at "
+               f"{'its speed cap' if len(pl['at_speed_cap_at_impact']) == 1 else 'their speed caps'} at impact")
     if r.model.name == DEFAULT_CHAIN:
         return head + f"peak |tau| theta6 {peak[5]:.1f}, theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m" + verdict
     rows = {row["quantity"]: row for row in literature_comparison(d)}
