@@ -648,6 +648,12 @@ def literature_rows(r: pipeline.ServeResult, sex: str, bw_height: float) -> list
                            r.chain, np.deg2rad(ev.number("events.er_branch_low", "deg", -360.0, 360.0)))
     rows = [_lit_row(lit, "fleisig2003.posture.max_external_rotation", "deg", "shoulder external rotation at MER",
                      np.rad2deg(er[k]), before(k), "trunk-referenced (servelib.anatomy.trunk_external_rotation)")]
+    g = load("body").array("gravity.g", "m/s^2", (3,))
+    spine = r.chain.R_body[-1, list(r.model.bodies).index("torso"), :, 2]
+    held = " (an input: the IK holds the trunk at its reference, ik.held)" if impact_posture_inputs(r) else ""
+    rows.append(_lit_row(lit, "fleisig2003.posture.trunk_tilt_at_impact", "deg", "trunk tilt above horizontal at impact",
+                         np.rad2deg(np.arcsin(np.clip(-spine @ g / np.linalg.norm(g), -1.0, 1.0))), 0.0,
+                         "elevation of the torso's long axis (hip to sternal notch) above the horizontal" + held))
     for name in LITERATURE_MOMENTS:
         v = getattr(m, name)
         if v is not None:
@@ -701,8 +707,10 @@ def plausibility(d: Design) -> dict:
 
 def impact_posture_inputs(r: pipeline.ServeResult) -> dict:
     """The impact angles the IK holds at its reference by weight (the chain file's ``ik.held``):
-    inputs of the design, not reconstructed results. ``{"theta<j>": {"value_deg", "reference_deg",
-    "weight", "source"}}``; empty on a chain that names none."""
+    inputs of the design, not reconstructed results. ``{"theta<j>": {"label", "value_deg",
+    "reference_deg", "range_deg", "weight", "source"}}`` (``range_deg``: the chain's ranges of
+    motion, ``[limits]``); empty on a chain whose file names none (paper12's inputs,
+    ``data/ik.toml``, name none, although its trunk weights are as heavy)."""
     from servelib.kinematics import load_chain
 
     spec = load_chain(r.model.name)
@@ -711,9 +719,10 @@ def impact_posture_inputs(r: pipeline.ServeResult) -> dict:
     held = spec.int_array("ik.held", "1", (len(spec.entries["ik.held"].value),), 1, r.model.n_joints)
     p = ik.IKParams.for_model(r.model)
     w = spec.entries["ik.weights"].value
-    return {f"theta{j}": {"value_deg": float(np.rad2deg(r.posture.ik.q[j - 1])),
-                          "reference_deg": float(np.rad2deg(p.q_ref[j - 1])), "weight": float(w[j - 1]),
-                          "source": spec.entries["ik.held"].source} for j in held}
+    return {f"theta{j}": {"label": r.model.labels[j - 1], "value_deg": float(np.rad2deg(r.posture.ik.q[j - 1])),
+                          "reference_deg": float(np.rad2deg(p.q_ref[j - 1])),
+                          "range_deg": [float(np.rad2deg(p.lower[j - 1])), float(np.rad2deg(p.upper[j - 1]))],
+                          "weight": float(w[j - 1]), "source": spec.entries["ik.held"].source} for j in held}
 
 
 def results(d: Design, provenance: dict | None = None) -> dict:

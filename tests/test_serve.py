@@ -486,3 +486,23 @@ def test_a_player_is_compared_with_and_capped_at_the_own_sex(sex, height, mass, 
     line = serve.summary_line(d)
     assert line.endswith("; plausible") if not at else "NOT PLAUSIBLE: " + ", ".join(pl["at_speed_cap_at_impact"]) in line
     assert np.rad2deg(np.abs(d.result.qd[:, 7]).max()) <= cap * (1 + 1e-6)
+    # The trunk at impact is an input (held at the IK's reference): results.json says so, with the
+    # chain file's reference and ranges (read here with tomllib), and its tilt above the horizontal
+    # is the hip-to-sternal-notch line's (joint positions, not the torso's rotation matrix).
+    chain = tomllib.loads((data_dir() / "chains" / "arm14.toml").read_text())
+    inputs = serve.results(d)["impact_posture_inputs"]
+    assert sorted(inputs) == [f"theta{j}" for j in chain["ik"]["held"]["value"]]
+    for j in chain["ik"]["held"]["value"]:
+        e = inputs[f"theta{j}"]
+        assert e["value_deg"] == pytest.approx(np.rad2deg(d.result.q[-1, j - 1]), abs=1e-9)
+        assert e["reference_deg"] == pytest.approx(chain["ik"]["reference"]["value"][j - 1], abs=1e-12)
+        assert e["range_deg"] == pytest.approx([chain["limits"]["lower"]["value"][j - 1],
+                                                chain["limits"]["upper"]["value"][j - 1]], abs=1e-12)
+    b = list(d.result.model.bodies)
+    o = d.result.chain.o_body[-1]
+    spine = o[b.index("clavicle")] - o[b.index("torso")]
+    tilt = rows["trunk tilt above horizontal at impact"]
+    assert tilt["model"] == pytest.approx(np.rad2deg(np.arcsin(spine[2] / np.linalg.norm(spine))), abs=1e-9)
+    assert (tilt["literature"], tilt["event"], tilt["group"]) == (raw["fleisig2003"]["posture"]["trunk_tilt_at_impact"]["value"],
+                                                                  "impact", "pooled")
+    assert "an input" in tilt["model_frame"]
