@@ -165,3 +165,30 @@ def test_mer_of_a_hand_made_swing_is_at_its_known_instant():
     assert anatomy.mer_sample(ARM14, np.deg2rad(q), np.deg2rad(20.0)) == 37
     with pytest.raises(Exception, match="maximal external rotation is undefined"):
         anatomy.mer_sample(ARM14, np.deg2rad(q[-2:]), np.deg2rad(20.0))
+
+
+def test_forearm_zero_is_palm_forward_and_its_range_is_80_each_side_of_thumb_up():
+    """The hanging arm with the elbow flexed 90 deg (forearm forward, +y), by hand: ISB pronation 0
+    is the anatomical position's palm forward, which here is palm up (full supination), thumb lateral
+    (+x, a right hand); +90 turns the thumb up (the clinical neutral, palm medial). The chain file's
+    range (read here with tomllib) is AAOS's 80 deg of supination and of pronation from that neutral:
+    at each limit the thumb is 80 deg from vertical, lateral at the supination end, the palm facing
+    down at the pronation end. The hand frame's thumb is +x and palm +y (data/chains/arm14.toml)."""
+    import tomllib
+
+    from servelib.params import data_dir
+
+    lim = tomllib.loads((data_dir() / "chains" / "arm14.toml").read_text())["limits"]
+    lo, hi = lim["lower"]["value"][9], lim["upper"]["value"][9]
+    b = list(ARM14.bodies)
+    for q10 in (0.0, 90.0, lo, hi):
+        q = np.zeros(14)
+        q[8], q[9] = 90.0, q10
+        st = forward_kinematics(ARM14, np.deg2rad(q)[None])
+        R = st.R_body[0, b.index("hand")]
+        a = np.deg2rad(q10)
+        np.testing.assert_allclose(R[:, 0], [np.cos(a), 0.0, np.sin(a)], atol=1e-12)   # thumb
+        np.testing.assert_allclose(R[:, 1], [-np.sin(a), 0.0, np.cos(a)], atol=1e-12)  # palm normal
+    up = lambda q10: np.rad2deg(np.arccos(np.sin(np.deg2rad(q10))))  # noqa: E731  thumb from vertical
+    assert up(lo) == pytest.approx(80.0, abs=1e-9) and up(hi) == pytest.approx(80.0, abs=1e-9)
+    assert np.cos(np.deg2rad(lo)) > 0 > np.cos(np.deg2rad(hi))   # thumb lateral at supination, medial at pronation
