@@ -359,7 +359,14 @@ def test_law_comparison_on_arm14(postures, tp, swings):
     c = compare.law_comparison(P.model, b, swings["flat", "torque"], 201, compare.Plausibility.from_data(tp))
     d = c.as_dict(series=False)
     assert len(d["tau_peak"]) == 14 and set(d["sequence_time"]) == {"torso", "upper_arm", "forearm", "hand", "racket"}
-    assert d["anatomical_peak"]["shoulder_internal_rotation"] == pytest.approx(float(np.max(c.torques.tau[:, 7])))
+    # Joint 8's axis is the humeral long axis, so the internal-rotation moment is tau_8 (inverse
+    # dynamics, not the interface wrenches): at the swing's maximal external rotation, as Elliott et
+    # al. 2003 report it, and its largest internal value over the swing.
+    k = c.mer_index
+    assert d["anatomical_peak"]["shoulder_internal_rotation"] == pytest.approx(float(c.torques.tau[k, 7]), rel=1e-9)
+    assert d["anatomical_peak"]["shoulder_internal_rotation_peak"] == pytest.approx(float(np.max(c.torques.tau[:, 7])),
+                                                                                   rel=1e-9)
+    assert d["anatomical_peak"]["mer_time_before_impact"] == pytest.approx(float(c.t[-1] - c.t[k]), abs=1e-15)
     assert d["trunk_peak"] == pytest.approx(float(np.max(np.abs(c.torques.tau[:, :3]))))
     assert d["speed_ratio_fleisig"]["elbow_extension"] == pytest.approx(
         float(np.max(np.abs(c.qd[:, 8]))) / np.deg2rad(1510.0), rel=1e-12)
