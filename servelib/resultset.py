@@ -50,12 +50,13 @@ def _columns(prec: Precision, serve: str, entry: dict) -> dict:
         if key not in entry:
             continue
         a = np.asarray(entry[key], dtype=float)
-        a = snap(a, prec.family(f"series.{serve}.{key}").digits)
+        digits = prec.family(f"series.{serve}.{key}").digits
+        # each column on its own grid (relative to its own scale, as servelib check compares it)
         if a.ndim == 1:
-            cols[key] = a
+            cols[key] = snap(a, digits)
         else:
             for j in range(a.shape[1]):
-                cols[f"{key}_{j + 1}"] = a[:, j]
+                cols[f"{key}_{j + 1}"] = snap(a[:, j], digits)
     for key in NESTED:
         for k, v in (entry.get(key) or {}).items():
             cols[f"{key}.{k}"] = snap(np.asarray(v, dtype=float), prec.family(f"series.{serve}.{key}.{k}").digits)

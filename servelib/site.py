@@ -424,7 +424,9 @@ figures-physics
 ```
 
 Raw results: <a href="data/paper/results.json">paper mode</a>, <a href="data/physics/results.json">physics mode</a>
-(`results.json`, schema in the repository's `paper/README.md`); the recordings are also listed in
+(`results.json`, with the time series in <a href="data/paper/series.parquet">series.parquet</a> and
+<a href="data/physics/series.parquet">physics</a>, and the environment that made each set in
+<a href="data/paper/ENVIRONMENT.json">ENVIRONMENT.json</a>; schemas in the repository's `paper/README.md`); the recordings are also listed in
 <a href="recordings/index.html">recordings/</a>.
 """
 
@@ -521,7 +523,7 @@ def build_site(out, *, cache=None, progress=None, strict: bool = False) -> SiteB
         claims = (art[mode] / "claims.md").read_text(encoding="utf-8")
         _write_if_changed(src / f"claims-{mode}.md", re.sub(r"(?m)\A# (.*)$", rf"# \1, {mode} mode", claims, count=1))
         _write_if_changed(src / f"figures-{mode}.md", _figures_page(mode, art[mode], src))
-        for name in ("results.json", "MANIFEST.json"):
+        for name in ("results.json", "series.parquet", "ENVIRONMENT.json", "MANIFEST.json"):
             _copy_if_changed(art[mode] / name, src / "extra" / "data" / mode / name)
     physics_table = (art["physics"] / "tables" / "table1.md").read_text(encoding="utf-8")
     _write_if_changed(src / "table1.md", "# Table 1: impact postures\n\n## Paper mode\n\n"

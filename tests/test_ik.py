@@ -322,6 +322,7 @@ def test_write_table1_files(tmp_path, paper_postures):
     import pandas as pd
 
     from servelib.params import load
+    from servelib.precision import Precision
     from servelib.tables import write_table1
     paths = write_table1(paper_postures, tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["table1.csv", "table1.md", "table1.tex"]  # no temp files
@@ -330,10 +331,13 @@ def test_write_table1_files(tmp_path, paper_postures):
     for s, p in paper_postures.items():
         paper_q = ref.array(f"serve.{s}.q_final", "deg", (12,))
         ours = np.array([float(df.loc[f"theta_{j}", f"{s}_ours"]) for j in range(1, 13)])
-        np.testing.assert_allclose(ours, np.degrees(p.ik.q), atol=1e-12)
+        # written at the posture family's digits (data/replication.toml): within half a unit of the last
+        half = 0.5 * 10.0 ** (1 - Precision.from_data().family("table1.theta_1").digits)
+        np.testing.assert_allclose(ours, np.degrees(p.ik.q), rtol=half, atol=1e-12)
         np.testing.assert_allclose([float(df.loc[f"theta_{j}", f"{s}_paper"]) for j in range(1, 13)], paper_q)
+        # diff = written ours - paper, at the decimal place of ours: the printed cells add up
         np.testing.assert_allclose([float(df.loc[f"theta_{j}", f"{s}_diff"]) for j in range(1, 13)],
-                                   ours - paper_q, atol=1e-12)
+                                   ours - paper_q, atol=1e-9)
         assert float(df.loc["dot_target", f"{s}_ours"]) == pytest.approx(p.ik.dot, abs=1e-15)
         assert df.loc["mode", f"{s}_ours"] == "paper"
     for p in paths:

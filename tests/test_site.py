@@ -168,8 +168,11 @@ def _agrees(shown: str, value, scale: float) -> bool:
 
 def test_report_numbers_equal_results_and_ledger(site):
     _, second = site
-    results = {m: json.loads((second.out / "data" / m / "results.json").read_text()) for m in ("paper", "physics")}
-    rows = {m: ledger.evaluate_claims(results[m]) for m in results}
+    from servelib import resultset
+
+    # the published data: results.json with its series.parquet, as a reader of the site gets them
+    results = {m: resultset.load_results(second.out / "data" / m) for m in ("paper", "physics")}
+    rows = {m: ledger.evaluate_claims(resultset.bounds_as_values(results[m])) for m in results}
     parser = _Spans()
     parser.feed((second.out / "replication.html").read_text(encoding="utf-8"))
     assert len(parser.spans) >= 40, "the report draws its numbers from the results"

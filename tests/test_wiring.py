@@ -19,7 +19,8 @@ import pytest
 from matplotlib.colors import to_hex
 from rerun.chunk import RrdReader
 
-from servelib import artifacts, dynamics, pipeline, recording, trajectory
+from servelib import artifacts, dynamics, pipeline, recording, resultset, trajectory
+from servelib.precision import Precision, roundoff_bound
 from servelib.court import CourtParams
 from servelib.figures import aero as fig_aero
 from servelib.figures import body as fig_body
@@ -59,7 +60,7 @@ def written(request, runs, tmp_path_factory):
         for mod in (fig_aero, fig_body, fig_dyn, fig_traj):
             mp.setattr(mod, "save_figure", catch)
         paths = artifacts.write_artifacts(res, out, rec, provenance=prov)
-    results = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    results = resultset.load_results(out)   # results.json with its series.parquet, as a reader gets them
     _PATHS[mode] = paths
     assert modes and set(modes.values()) == {mode}, modes  # each figure file is stamped with the run's mode
     yield mode, res, figs, results, rec, prov
@@ -69,8 +70,21 @@ def written(request, runs, tmp_path_factory):
         plt.close(f)
 
 
+#: results.json and series.parquet write 7 significant digits (data/replication.toml; 8 for the
+#: ball): a written value is within half a unit of its last digit, relative to the array's largest
+#: magnitude (servelib.precision.snap) or to the value.
+WRITTEN = 0.5 * 10.0 ** (1 - 7)
+
+
 def _close(a, b, atol=0.0, rtol=0.0):
-    np.testing.assert_allclose(np.asarray(a, dtype=float), np.asarray(b, dtype=float), rtol=rtol, atol=atol)
+    b = np.asarray(b, dtype=float)
+    scale = float(np.nanmax(np.abs(b))) if b.size else 0.0
+    np.testing.assert_allclose(np.asarray(a, dtype=float), b, rtol=rtol, atol=max(atol, WRITTEN * scale) * (1 + 1e-9))
+
+
+def _w(path, x):
+    """``x`` as results.json writes the number at ``path`` (its family's digits; round-off as the bound)."""
+    return Precision.from_data().written(path, x)
 
 
 def _angle_deg(a, b):
@@ -121,7 +135,7 @@ def test_results_ball_fields(written, runs, serve):
     _close(r["aim_point"], L.aim)
     _close(r["impact_point"], L.impact_point)
     _close(r["impact_point"], L.flight.r[0])
-    assert r["speed"] == pytest.approx(np.linalg.norm(L.flight.v[0]), rel=1e-12)
+    assert r["speed"] == _w(f"serves.{serve}.speed", np.linalg.norm(L.flight.v[0]))
     lv = r["launch_velocity"]
     row = res.comparison.rows[serve]
     _close(lv["paper"], row.vacuum_solution.launch_velocity)
@@ -141,7 +155,7 @@ def test_results_landing_bounce_and_net_clearance_from_the_flight_samples(writte
     r, f = results["serves"][serve], res.serves[serve].launch.flight
     R, court = f.ball_radius, CourtParams.from_data()
     _close(r["landing_point"], f.r[-1], atol=1e-9)
-    assert r["landing_point"][2] == pytest.approx(0.0, abs=1e-9)
+    assert r["landing_point"][2] == pytest.approx(0.0, abs=1e-6)
     i = np.flatnonzero((f.r[:-1, 2] > R) & (f.r[1:, 2] <= R))[0]
     w = (f.r[i, 2] - R) / (f.r[i, 2] - f.r[i + 1, 2])
     b = f.r[i] + w * (f.r[i + 1] - f.r[i])
@@ -155,7 +169,7 @@ def test_results_landing_bounce_and_net_clearance_from_the_flight_samples(writte
     hc, hp = d.number("net.height_centre", "m"), d.number("net.height_post", "m")
     cord = hc + (hp - hc) * min(abs(x) / court.post_x, 1.0)
     dz = np.linalg.norm(f.r[j + 1] - f.r[j])
-    assert r["net_clearance"] == pytest.approx(z - R - cord, abs=0.02 * dz + 1e-6)
+    assert r["net_clearance"] == pytest.approx(z - R - cord, abs=0.02 * dz + 1e-6 + WRITTEN)
 
 
 @pytest.mark.parametrize("serve", SERVES)
@@ -168,17 +182,17 @@ def test_results_racket_and_ik_fields(written, serve):
     _close(r["face_normal"], P.racket.n_face_W)
     _close(r["spin_unproducible"], P.racket.spin_unproducible_W)
     # the two angles of the face normal, from the fields themselves
-    assert r["angle_normal_racket_deg"] == pytest.approx(_angle_deg(r["face_normal"], r["racket_velocity"]), abs=1e-6)
+    assert r["angle_normal_racket_deg"] == pytest.approx(_angle_deg(r["face_normal"], r["racket_velocity"]), abs=1e-4)
     _close(P.launch_velocity_W, sr.launch.launch_velocity)
-    assert r["angle_normal_ball_deg"] == pytest.approx(_angle_deg(r["face_normal"], P.launch_velocity_W), abs=1e-6)
+    assert r["angle_normal_ball_deg"] == pytest.approx(_angle_deg(r["face_normal"], P.launch_velocity_W), abs=1e-4)
     # the final posture is the swing's last sample; its FK normal is the IK's
     q = np.array(r["q"])
     _close(r["q_final_deg"], np.rad2deg(q[-1]), atol=1e-9)
     _close(r["q_final_deg"], np.rad2deg(P.ik.q))
     st = forward_kinematics(P.model, np.deg2rad(r["q_final_deg"]))
-    assert r["normal_dot"] == pytest.approx(float(st.n_rkt_W @ P.racket.n_face_W), abs=1e-9)
-    assert r["head_position_error"] == P.ik.position_error
-    assert r["hip_height"] == pytest.approx(P.model.r_hip_B[2], abs=1e-12) and r["hip_height"] == P.ik.hip_height
+    assert r["normal_dot"] == pytest.approx(float(st.n_rkt_W @ P.racket.n_face_W), abs=1e-6)
+    assert r["head_position_error"] == _w(f"serves.{serve}.head_position_error", P.ik.position_error)
+    assert r["hip_height"] == _w(f"serves.{serve}.hip_height", P.ik.hip_height) and P.model.r_hip_B[2] == P.ik.hip_height
     assert r["ik_active_bounds"] == [b.as_dict() for b in P.ik.active_bounds]
 
 
@@ -186,15 +200,15 @@ def test_results_racket_and_ik_fields(written, serve):
 def test_results_trajectory_fields(written, serve):
     mode, res, _, results, _, _ = written
     r, sr = results["serves"][serve], res.serves[serve]
-    assert r["T"] == sr.swing.T == pytest.approx(r["t"][-1], abs=1e-15)
+    assert r["T"] == _w(f"serves.{serve}.T", sr.swing.T) and r["t"][-1] == pytest.approx(r["T"], rel=WRITTEN)
     assert r["T_rule"] == sr.swing_time.rule
-    assert r["kkt_residual"] == sr.swing.kkt.residual
+    assert r["kkt_residual"] == _w(f"serves.{serve}.kkt_residual", sr.swing.kkt.residual)
     _close(r["kkt_multipliers"], sr.swing.kkt.multipliers)
     sw = r["kkt_residual_sweep"]
     _close(sw["T"], sr.sweep.T)
-    _close(sw["residual"], sr.sweep.residual)
+    assert sw["residual"] == [_w(f"serves.{serve}.kkt_residual_sweep.residual", x) for x in sr.sweep.residual]
     _close(sw["objective"], sr.sweep.objective)
-    assert r["solver_agreement"] == sr.swing.agreement
+    assert r["solver_agreement"] == _w(f"serves.{serve}.solver_agreement", sr.swing.agreement)
     _close(r["t"], sr.t)
     _close(r["q"], sr.q)
     # the samples are the planned cubic's
@@ -207,15 +221,15 @@ def test_results_torque_fields(written, serve):
     r, sr = results["serves"][serve], res.serves[serve]
     tau, tau_in, tau_g = (np.array(r[k]) for k in ("tau", "tau_in", "tau_g"))
     _close(tau, sr.torques.tau)
-    _close(tau, tau_in + tau_g, atol=1e-9)
+    _close(tau, tau_in + tau_g, atol=3 * WRITTEN * np.abs(tau).max())   # three written values, each within half a unit
     # the gravity part is the static torque of the posture (qd = qdd = 0)
-    q = np.array(r["q"])
+    q = sr.q   # the posture itself (the file's q is written at 7 digits, which moves gravity by more than that)
     static = dynamics.inverse_dynamics(sr.model, sr.body, q, np.zeros_like(q), np.zeros_like(q))
     _close(tau_g, static.tau, atol=1e-9)
     peaks = np.max(np.abs(tau), axis=0)
-    assert r["tau_peak"] == {f"theta{j + 1}": pytest.approx(peaks[j], abs=0) for j in range(12)}
-    err = np.max(np.abs(sr.torques_paper.tau - tau)) / np.max(np.abs(tau))
-    assert r["recipe_error"] == pytest.approx(err, rel=1e-12)
+    assert r["tau_peak"] == {f"theta{j + 1}": pytest.approx(peaks[j], rel=2 * WRITTEN) for j in range(12)}
+    err = np.max(np.abs(sr.torques_paper.tau - sr.torques.tau)) / np.max(np.abs(sr.torques.tau))
+    assert r["recipe_error"] == _w(f"serves.{serve}.recipe_error", err)
 
 
 @pytest.mark.parametrize("serve", SERVES)
@@ -224,7 +238,7 @@ def test_results_head_path_from_the_samples(written, serve):
     the racket head, recomputed from the forward kinematics of the samples."""
     mode, res, _, results, _, _ = written
     r, sr = results["serves"][serve], res.serves[serve]
-    st = forward_kinematics(sr.model, np.array(r["q"]))
+    st = forward_kinematics(sr.model, sr.q)   # the samples themselves; the file holds them at 7 digits
     p = st.points()
     u = p["sternum"] - p["hip"]
     u /= np.linalg.norm(u, axis=1, keepdims=True)
@@ -311,9 +325,13 @@ def test_tsweep_plots_each_serve_sweep_and_chosen_T(written):
     tp = trajectory.TrajectoryParams.from_data()
     for s in SERVES:
         sr, c = res.serves[s], SERVE_COLORS[s]
-        (d,) = _find(_lines(ax_r), c)
-        _close(d[0], sr.sweep.T)
-        _close(d[1], np.maximum(sr.sweep.residual, 1e-18))
+        # a residual above the round-off bound at its value; one at or below it on the bound line
+        pts = np.concatenate(_find(_lines(ax_r), c), axis=1)
+        pts = pts[:, np.argsort(pts[0], kind="stable")]
+        _close(pts[0], sr.sweep.T)
+        low = np.asarray(sr.sweep.residual) <= roundoff_bound()
+        _close(pts[1][~low], np.asarray(sr.sweep.residual)[~low])
+        assert np.all((pts[1][low] >= roundoff_bound()) & (pts[1][low] < 3 * roundoff_bound()))
         for ax, y in ((ax_o, sr.sweep.objective), (ax_e, sr.sweep.effort)):
             curve = _find(_lines(ax), c, "-", n=len(sr.sweep.T))[0]
             _close(curve, [sr.sweep.T, y])
