@@ -4,8 +4,9 @@
 * :class:`Player`: stature (m), body mass (kg), sex (de Leva's Table 4 column) and hand;
 * :func:`length_factors` / :func:`player_model`: the 12-DOF chain's lengths for the player: the
   stated subject's lengths (``data/kinematics.toml``, a 1.85 m male) times ``H / H_subject`` and,
-  for a woman, the ratio of de Leva's female to male segment length per unit stature (trunk for
-  the torso; upper arm + forearm for the lumped distal arm; hand); the clavicle and the hip height
+  for a woman, the ratio of de Leva's female to male segment length per unit stature (the chain's
+  trunk for the torso, CERV-MIDH on ``paper12`` and SUPR-MIDH on ``arm14``; upper arm + forearm
+  for the lumped distal arm; hand); the clavicle and the hip height
   scale with stature only; the racket is equipment and keeps its length;
 * :func:`player_body`: the five bodies' masses, centres of mass and inertias (masses proportional to
   body mass through de Leva's fractions, inertias ``m (k L)^2``;
@@ -36,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from servelib.dynamics import SEXES, BodyParams
+from servelib.dynamics import SEXES, BodyParams, trunk_segment
 from servelib.errors import InputError, check_range
 from servelib.kinematics import CHAIN_ORDER, DEFAULT_CHAIN, ChainModel, Joint, load_chain
 from servelib.params import load
@@ -49,6 +50,8 @@ LENGTH_JOINT = {5: "torso", 6: "clavicle", 10: "distal_arm", 11: "hand"}
 #: de Leva (1996) segments each chain length is proportioned on (``None``: stature only), for the
 #: lengths of every chain (``paper12``'s lumped ``distal_arm``, ``arm14``'s ``upper_arm`` and
 #: ``forearm``); a length not named here scales with stature only, the racket (equipment) not at all.
+#: The torso is proportioned on the chain's own trunk (:func:`servelib.dynamics.trunk_segment`:
+#: CERV-MIDH on ``paper12``, SUPR-MIDH on ``arm14``); ``"trunk"`` here is the paper's.
 LENGTH_SEGMENTS = {"torso": ("trunk",), "clavicle": None, "distal_arm": ("upper_arm", "forearm"),
                    "upper_arm": ("upper_arm",), "forearm": ("forearm",), "hand": ("hand",)}
 #: Chain lengths that are equipment (kept by every player).
@@ -104,6 +107,8 @@ def length_factors(player: Player, model: ChainModel | None = None) -> dict:
     out = {"racket": 1.0, "hip_height": k}
     for name in names:
         segs = LENGTH_SEGMENTS.get(name)
+        if name == "torso" and model is not None:
+            segs = (trunk_segment(model),)
         if segs is None or player.sex == "male":
             out[name] = k
             continue

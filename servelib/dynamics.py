@@ -54,7 +54,7 @@ import numpy as np
 from servelib.errors import DataFileError, InputError, as_finite_array, check_range
 from servelib.kinematics import (BODIES, N_JOINTS, ChainModel, SerialChain, blocks, chain_frames,
                                  check_q, half_angle_sincos, joint_offset, joint_rotation,
-                                 serial_chain, skew, thread_work, work_array)
+                                 load_chain, serial_chain, skew, thread_work, work_array)
 from servelib.params import DataFile, load
 
 #: Central-difference step (rad) of the paper path's Jacobians. Not physical: truncation ~eps^2 and
@@ -77,6 +77,19 @@ _N_BODIES = len(BODIES)
 ANATOMICAL_BODIES = ("torso", "clavicle", "upper_arm", "forearm", "hand", "racket")
 #: The columns of de Leva's (1996) Table 4 (``data/body.toml``).
 SEXES = ("male", "female")
+#: de Leva's (1996) trunk segments a chain's torso may be (``data/body.toml`` ``de_leva.<name>``):
+#: ``trunk`` = CERV-MIDH (C7 to mid-hip), mapped onto the hip-to-sternal-notch torso as the paper's
+#: chain does; ``trunk_supr`` = SUPR-MIDH (suprasternale to mid-hip), whose ends are the torso's.
+TRUNKS = ("trunk", "trunk_supr")
+#: The trunk of a chain whose file names none (``chain.trunk``): the paper's lumping (``paper12``).
+PAPER_TRUNK = "trunk"
+
+
+def trunk_segment(model: ChainModel) -> str:
+    """The de Leva trunk (:data:`TRUNKS`) ``model``'s torso is: its chain file's ``chain.trunk``,
+    else :data:`PAPER_TRUNK`."""
+    spec = load_chain(model.name)
+    return spec.string("chain.trunk", TRUNKS) if "chain.trunk" in spec else PAPER_TRUNK
 
 
 # --------------------------------------------------------------------------------------------------
@@ -146,8 +159,10 @@ class BodyParams:
         clavicle, arm, hand, racket) or the anatomical six (``arm14``: torso, clavicle,
         upper_arm, forearm, hand, racket). Segment lengths are the model's (``model.lengths``):
 
-        * torso = trunk (CERV-MIDH, its length mapped onto the model's hip-to-sternal-notch
-          ``L_torso``) + head/neck (stature-scaled, above ``L_torso``) + the opposite arm (straight,
+        * torso = trunk (:func:`trunk_segment`: ``paper12`` de Leva's CERV-MIDH, its length
+          mapped onto the model's hip-to-sternal-notch ``L_torso``; ``arm14`` SUPR-MIDH, whose ends
+          are the hip and the sternal notch, on ``L_torso``; CM ``(1 - f) L_torso`` above the hip,
+          ``f`` de Leva's fraction from the cranial end) + head/neck (stature-scaled, above ``L_torso``) + the opposite arm (straight,
           hanging from the mirrored shoulder; upper arm + forearm of length ``L_distal`` on
           ``paper12``, ``L_upper_arm + L_forearm`` on ``arm14``, split in de Leva's proportions,
           and the stature-scaled hand) - the shoulder girdle (which is the clavicle body);
@@ -214,8 +229,9 @@ class BodyParams:
         # -- torso: trunk + head + opposite arm - shoulder girdle -----------------------------------
         Lt = L["torso"]
         parts = []  # (mass, com in torso frame, inertia about own com in torso frame)
-        m_tr, _, f_tr, r_tr = seg("trunk")  # de Leva's trunk length is replaced by L_torso
-        # CERV end at the sternal-notch height Lt, MIDH at the hip: CM at (1 - f) Lt above the hip
+        m_tr, _, f_tr, r_tr = seg(trunk_segment(model))  # de Leva's trunk length is replaced by L_torso
+        # cranial end (CERV or SUPR) at the sternal-notch height Lt, MIDH at the hip: CM at (1 - f) Lt
+        # above the hip
         parts.append((m_tr, np.array([0.0, 0.0, (1.0 - f_tr) * Lt]), diag(m_tr, Lt, r_tr, (1, 0, 2))))
         if d.number("lumping.include_head", "1", 0.0, 1.0) >= 0.5:
             m_h, l_h, f_h, r_h = seg("head")

@@ -5,7 +5,9 @@ against independent references.
   states them, read here with ``tomllib``: the six masses sum to the lumped fraction of body mass
   (trunk + head + both arms, legs excluded) plus the racket; the upper arm, forearm and hand are
   de Leva's segments on the model's lengths (centres of mass and radii of gyration by hand); the
-  torso equals paper12's lumping when the opposite arm has the same length.
+  torso's trunk is de Leva's SUPR-MIDH trunk on the hip-to-sternal-notch length (his numbers typed
+  here, the whole lumped torso summed by hand), and the torso is otherwise paper12's lumping when
+  the opposite arm has the same length.
 * Forward kinematics against rotation products written out here (Rz, Rx, Ry of the joint axes of
   the chain file's header), independent of the chain file's reader.
 * Analytic Jacobians against central differences of the forward kinematics.
@@ -82,9 +84,103 @@ def test_arm_segments_are_de_levas_on_the_model_lengths(body14):
     assert np.linalg.eigvalsh(body14.inertia_local[5]) == pytest.approx(np.linalg.eigvalsh(b12.inertia_local[4]))
 
 
+def _about_hip(m, c, I_c):
+    """A body's inertia about the torso origin (the hip): I_C + m (|c|^2 E - c c^T)."""
+    c = np.asarray(c, float)
+    return I_c + m * (c @ c * np.eye(3) - np.outer(c, c))
+
+
+def _trunk_by_hand(m, length, f_cranial, radii):
+    """de Leva's trunk on the hip-to-sternal-notch ``length``: its cranial end at the sternal notch,
+    MIDH at the hip, so the CM is (1 - f) length above the hip; central inertia m (r length)^2 with
+    the sagittal radius about the antero-posterior y, the transverse about the medio-lateral x."""
+    r_sag, r_trans, r_long = radii
+    return (m, [0.0, 0.0, (1.0 - f_cranial) * length],
+            m * length**2 * np.diag([r_trans**2, r_sag**2, r_long**2]))
+
+
+#: de Leva 1996 (J. Biomech. 29:1223-1230), Table 4, trunk SUPR-MIDH, typed from the paper's table
+#: (checked against a public transcription): length (mm) as the sum of his upper (SUPR-XYPH),
+#: middle (XYPH-OMPH) and lower (OMPH-MIDH) trunk, sample stature (mm), mass (% of body mass), CM
+#: (% of the length from SUPR), radii of gyration (sagittal, transverse, longitudinal; %).
+SUPR_MIDH = {"male": {"parts_mm": (170.7, 215.5, 145.7), "stature_mm": 1741.0, "mass": 43.46, "cm": 44.86,
+                      "radii": (37.2, 34.7, 19.1)},
+             "female": {"parts_mm": (142.5, 205.3, 181.5), "stature_mm": 1735.0, "mass": 42.57, "cm": 41.51,
+                        "radii": (35.7, 33.9, 17.1)}}
+
+
+@pytest.mark.parametrize("sex, height, mass", [("male", 1.85, 80.0), ("female", 1.70, 60.0)])
+def test_torso_trunk_is_de_levas_supr_midh_by_hand(sex, height, mass):
+    """arm14's torso (hip to sternal notch) is de Leva's SUPR-MIDH trunk: its length scales with
+    stature as his 531.9 / 1741 (man; 529.3 / 1735 woman), its CM lies (1 - 0.4486) L above the hip
+    (the fraction is from SUPR, the cranial end) and its inertia is m (r L)^2 with his SUPR-MIDH
+    radii. The lumped torso is this trunk + head + the hanging opposite arm - the shoulder girdle
+    (data/body.toml, tomllib), summed here about the hip; the paper's 0.50 m CERV-MIDH torso of
+    paper12 is untouched."""
+    from servelib import body
+
+    t, dl = _body_toml(), SUPR_MIDH[sex]
+    table = t["de_leva" if sex == "male" else "de_leva_female"]
+    L_supr = sum(dl["parts_mm"]) / 1000.0
+    # the data are de Leva's numbers
+    sup = table["trunk_supr"]
+    assert _v(sup["length"]) == pytest.approx(L_supr, abs=1e-12)
+    assert _v(sup["mass_fraction"]) == pytest.approx(dl["mass"] / 100, abs=1e-12)
+    assert _v(sup["com_fraction"]) == pytest.approx(dl["cm"] / 100, abs=1e-12)
+    np.testing.assert_allclose(_v(sup["radii"]), np.array(dl["radii"]) / 100, rtol=0, atol=1e-12)
+    # the man's 1.85 m chain file length is his 531.9 mm at 1741 mm scaled (to the 3 decimals there)
+    assert ARM14.lengths["torso"] == pytest.approx(0.5319 * 1.85 / 1.741, abs=5e-4)
+    p = body.Player(height=height, mass=mass, sex=sex)
+    model = body.player_model(p, chain="arm14")
+    Lt = model.lengths["torso"]
+    male = SUPR_MIDH["male"]
+    per_stature = (L_supr / (dl["stature_mm"] / 1000)) / (sum(male["parts_mm"]) / male["stature_mm"])
+    assert Lt == pytest.approx(ARM14.lengths["torso"] * height / 1.85 * per_stature, rel=1e-12)
+    b = body.player_body(p, model)
+
+    m_tr = dl["mass"] / 100 * mass
+    trunk = _trunk_by_hand(m_tr, Lt, dl["cm"] / 100, np.array(dl["radii"]) / 100)
+    # 1 - 0.4486 (man), 1 - 0.4151 (woman): the CM is nearer SUPR, the fraction counted from there
+    assert trunk[1][2] == pytest.approx({"male": 0.5514, "female": 0.5849}[sex] * Lt, rel=1e-12)
+    if sex == "male":  # the audit's numbers: CM 0.312 m above the hip, long-axis inertia 0.405 kg m^2
+        assert trunk[1][2] == pytest.approx(0.3116, abs=1e-4)
+        assert trunk[2][2, 2] == pytest.approx(34.768 * (0.191 * 0.565) ** 2, rel=1e-3)
+        old_long = 34.768 * (0.169 * 0.50) ** 2  # CERV-MIDH on 0.50 m: 39 % less
+        assert 1.0 - old_long / trunk[2][2, 2] == pytest.approx(0.39, abs=0.01)
+    # the rest of the torso from data/body.toml (tomllib): head above the sternal notch, the
+    # opposite arm straight down from the mirrored shoulder, minus the shoulder girdle
+    scale = height / _v(table["reference_stature"])
+    Lc = model.lengths["clavicle"]
+    parts = [trunk]
+    hd = table["head"]
+    m_h, lh = _v(hd["mass_fraction"]) * mass, _v(hd["length"]) * scale
+    r = _v(hd["radii"])
+    parts.append((m_h, [0.0, 0.0, Lt + (1 - _v(hd["com_fraction"])) * lh], m_h * lh**2 * np.diag([r[1]**2, r[0]**2, r[2]**2])))
+    l_ua, l_fa = _v(table["upper_arm"]["length"]), _v(table["forearm"]["length"])
+    arm = model.lengths["upper_arm"] + model.lengths["forearm"]
+    top = 0.0
+    for name, ll in (("upper_arm", arm * l_ua / (l_ua + l_fa)), ("forearm", arm * l_fa / (l_ua + l_fa)),
+                     ("hand", _v(table["hand"]["length"]) * scale)):
+        s_ = table[name]
+        m_s, f_s, r = _v(s_["mass_fraction"]) * mass, _v(s_["com_fraction"]), _v(s_["radii"])
+        parts.append((m_s, [-Lc, 0.0, Lt - top - f_s * ll], m_s * ll**2 * np.diag([r[1]**2, r[0]**2, r[2]**2])))
+        top += ll
+    m_sg = _v(t["lumping"]["shoulder_girdle_mass"]) * mass / _v(t["subject"]["mass"])
+    r_sg = _v(t["lumping"]["shoulder_girdle_radius"]) * height / _v(t["subject"]["stature"])
+    parts.append((-m_sg, [Lc / 2, 0.0, Lt], -np.diag([m_sg * r_sg**2, m_sg * Lc**2 / 12, m_sg * Lc**2 / 12])))
+    m = sum(q[0] for q in parts)
+    c = sum(q[0] * np.asarray(q[1]) for q in parts) / m
+    I_hip = sum(_about_hip(*q) for q in parts)
+    assert b.masses[0] == pytest.approx(m, rel=1e-12)
+    np.testing.assert_allclose(b.com_local[0], c, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(_about_hip(b.masses[0], b.com_local[0], b.inertia_local[0]), I_hip, rtol=1e-12, atol=1e-12)
+
+
 def test_torso_and_girdle_match_paper12_at_equal_arm_length():
     """The torso lumps the opposite arm of length L_upper_arm + L_forearm; with the paper's
-    L_distal the lumping is paper12's, term by term."""
+    lengths the lumping is paper12's, term by term, but for the trunk: de Leva's SUPR-MIDH trunk
+    (arm14) in place of the CERV-MIDH one (paper12), both on L_torso with their cranial end at the
+    sternal notch (the difference of the two, by hand, about the hip)."""
     import dataclasses
 
     L = dict(ARM14.lengths)
@@ -94,10 +190,25 @@ def test_torso_and_girdle_match_paper12_at_equal_arm_length():
         L[k] = PAPER12.lengths[k]
     b14 = BodyParams.from_data(dataclasses.replace(ARM14, lengths=L))
     b12 = BodyParams.from_data(PAPER12)
-    for k in (0, 1):
-        assert b14.masses[k] == pytest.approx(b12.masses[k], rel=1e-14)
-        np.testing.assert_allclose(b14.com_local[k], b12.com_local[k], rtol=0, atol=1e-14)
-        np.testing.assert_allclose(b14.inertia_local[k], b12.inertia_local[k], rtol=0, atol=1e-14)
+    # the girdle is the same body
+    assert b14.masses[1] == pytest.approx(b12.masses[1], rel=1e-14)
+    np.testing.assert_allclose(b14.com_local[1], b12.com_local[1], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(b14.inertia_local[1], b12.inertia_local[1], rtol=0, atol=1e-14)
+    # the torso: the same mass (the two trunks are one segment); first moment and inertia about the
+    # hip differ by SUPR-MIDH minus CERV-MIDH on L_torso
+    t = _body_toml()["de_leva"]
+    M, Lt = _v(_body_toml()["subject"]["mass"]), L["torso"]
+    old = _trunk_by_hand(_v(t["trunk"]["mass_fraction"]) * M, Lt, _v(t["trunk"]["com_fraction"]), _v(t["trunk"]["radii"]))
+    m = SUPR_MIDH["male"]
+    new = _trunk_by_hand(m["mass"] / 100 * M, Lt, m["cm"] / 100, np.array(m["radii"]) / 100)
+    assert new[0] == pytest.approx(old[0], rel=1e-14)
+    assert b14.masses[0] == pytest.approx(b12.masses[0], rel=1e-14)
+    np.testing.assert_allclose(b14.masses[0] * b14.com_local[0],
+                               b12.masses[0] * b12.com_local[0] + new[0] * np.asarray(new[1]) - old[0] * np.asarray(old[1]),
+                               rtol=0, atol=1e-13)
+    np.testing.assert_allclose(_about_hip(b14.masses[0], b14.com_local[0], b14.inertia_local[0]),
+                               _about_hip(b12.masses[0], b12.com_local[0], b12.inertia_local[0])
+                               + _about_hip(*new) - _about_hip(*old), rtol=0, atol=1e-12)
 
 
 def test_unknown_body_set_is_an_input_error():
