@@ -27,20 +27,6 @@ from pathlib import Path
 import numpy as np
 from timing import median_times
 
-KERNELS = {"Prescott": None, "Nehalem": "ssse3", "SandyBridge": "avx", "Haswell": "avx2", "Zen": "avx2",
-           "SkylakeX": "avx512f"}
-
-
-def _flags() -> set:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
-
-
 def dump(mode: str, out: str) -> None:
     """Child process: the results object of ``mode`` at full precision, as JSON."""
     from threadpoolctl import threadpool_limits
@@ -131,12 +117,13 @@ def main() -> None:
         return
     from servelib.precision import Precision
 
+    from servelib.check import OPENBLAS_KERNELS, runnable_kernels
+
     prec = Precision.from_data()
-    flags = _flags()
-    machines = [("default", {})] + [(k, {"OPENBLAS_CORETYPE": k}) for k, need in KERNELS.items()
-                                   if need is None or need in flags]
+    runnable = runnable_kernels()
+    machines = [("default", {})] + [(k, {"OPENBLAS_CORETYPE": k}) for k in runnable]
     machines.append(("2 threads", {"OPENBLAS_NUM_THREADS": "2", "BENCH_THREADS": "2"}))
-    skipped = [k for k, need in KERNELS.items() if need is not None and need not in flags]
+    skipped = [k for k in OPENBLAS_KERNELS if k not in runnable]
     with tempfile.TemporaryDirectory() as tmp:
         res = {}
         for name, extra in machines:

@@ -32,6 +32,18 @@ from servelib.errors import InputError
 from servelib.precision import Family, Precision
 
 MODES = ("paper", "physics")
+#: OpenBLAS kernels (``OPENBLAS_CORETYPE``) that emulate another CPU, with the instruction-set flag
+#: each needs (a kernel the CPU lacks stops OpenBLAS on an illegal instruction).
+OPENBLAS_KERNELS = {"Prescott": None, "Nehalem": "ssse3", "SandyBridge": "avx", "Haswell": "avx2", "Zen": "avx2",
+                    "SkylakeX": "avx512f"}
+
+
+def runnable_kernels(names=tuple(OPENBLAS_KERNELS)) -> list:
+    """The kernels of ``names`` this CPU can run (:func:`servelib.provenance.cpu_info`)."""
+    from servelib.provenance import cpu_info
+
+    flags = cpu_info()[1]
+    return [k for k in names if OPENBLAS_KERNELS[k] is None or OPENBLAS_KERNELS[k] in flags]
 #: The files of a set that ``servelib check`` reads.
 COMPARED = ("results.json", "series.parquet", "tables/table1.csv", "tables/laws.csv", "claims.md",
             "figures/plotted.json")
@@ -172,7 +184,7 @@ def _claims(path: Path) -> dict:
 
 
 def _series_rows(rows, prec: Precision, mode: str, committed: Path, regenerated: Path) -> None:
-    from servelib.resultset import load_series
+    from servelib.resultset import column_key, load_series
 
     a, b = load_series(committed).to_pydict(), load_series(regenerated).to_pydict()
 
@@ -187,8 +199,7 @@ def _series_rows(rows, prec: Precision, mode: str, committed: Path, regenerated:
     for key in list(ga) + [k for k in gb if k not in ga]:
         serve, swing = key
         for c in cols + [c for c in b if c not in a and c not in ("serve", "swing", "sample")]:
-            base = c.rsplit("_", 1)[0] if c.rsplit("_", 1)[-1].isdigit() else c
-            fam = prec.family(f"series.{serve}.{base}")
+            fam = prec.family(f"series.{serve}.{column_key(c)}")
             name = f"series.{serve}.{swing}.{c}"
             if key not in gb or key not in ga or c not in a or c not in b or len(ga[key]) != len(gb[key]):
                 rows.append(Row(mode, "series.parquet", name, fam.name, "present" if key in ga else "(absent)",

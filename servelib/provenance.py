@@ -163,14 +163,7 @@ def environment(prov: dict | None = None) -> dict:
     from threadpoolctl import threadpool_info
 
     prov = provenance() if prov is None else prov
-    cpu = platform.processor() or ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace").splitlines():
-            if line.lower().startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_info()[0] or platform.processor() or ""
     blas = [{"library": i.get("internal_api"), "kernel": i.get("architecture"), "threads": i.get("num_threads"),
              "version": i.get("version"), "user_api": i.get("user_api")} for i in threadpool_info()]
     return {"inputs_sha256": prov.get("inputs_sha256"), "command": prov.get("command"),
@@ -181,6 +174,22 @@ def environment(prov: dict | None = None) -> dict:
             "blas": sorted(blas, key=lambda b: json_key(b)),
             "settings": {k: os.environ.get(k) for k in ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS")
                          if os.environ.get(k) is not None}}
+
+
+def cpu_info() -> tuple[str, frozenset]:
+    """``(model name, instruction-set flags)`` of the first CPU in ``/proc/cpuinfo`` (``("",
+    frozenset())`` where there is none: not Linux)."""
+    model, flags = "", frozenset()
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace").splitlines():
+            key, _, value = line.partition(":")
+            if key.strip().lower() == "model name" and not model:
+                model = value.strip()
+            elif key.strip().lower() == "flags" and not flags:
+                flags = frozenset(value.split())
+    except OSError:
+        pass
+    return model, flags
 
 
 def json_key(d: dict) -> str:

@@ -110,13 +110,21 @@ def split(results: dict, prec: Precision | None = None) -> tuple[dict, "object"]
     return scalars, pa.table(arrays)
 
 
-def _column_order(name: str):
+def _split_column(name: str) -> tuple:
+    """``(key, joint)`` of a column: ``("tau_in", 3)`` for ``tau_in_3``, ``(name, 0)`` otherwise."""
     base, _, j = name.rpartition("_")
-    if j.isdigit() and base in SERIES:
-        return (SERIES.index(base), int(j), "")
-    if name in SERIES:
-        return (SERIES.index(name), 0, "")
-    return (len(SERIES), 0, name)
+    return (base, int(j)) if j.isdigit() and base in SERIES else (name, 0)
+
+
+def column_key(name: str) -> str:
+    """The results key a column holds (``tau_in`` for ``tau_in_3``, ``head_path.lateral`` as is):
+    its family path is ``series.<serve>.<key>`` (data/replication.toml)."""
+    return _split_column(name)[0]
+
+
+def _column_order(name: str):
+    key, j = _split_column(name)
+    return (SERIES.index(key), j, "") if key in SERIES else (len(SERIES), 0, name)
 
 
 def write(folder, results: dict, prec: Precision | None = None) -> list[Path]:
@@ -162,12 +170,12 @@ def load_results(folder) -> dict:
             v = [table[c][i] for i in idx]
             if all(x is None for x in v):
                 continue
-            base, _, j = c.rpartition("_")
+            key, j = _split_column(c)
             if "." in c:
                 top, k = c.split(".", 1)
                 e.setdefault(top, {})[k] = v
-            elif j.isdigit() and base in SERIES:
-                e.setdefault(base, []).append(v)
+            elif j:
+                e.setdefault(key, []).append(v)
             else:
                 e[c] = v
         for k in SERIES:

@@ -598,9 +598,13 @@ def test_impact_point_fit_is_the_stationary_point_of_the_closed_form(P, specs, c
     # |J^T r| is ~1e-14 m; before the polish TRF left ~1e-10 (its stop on the flat cost)
     assert np.linalg.norm(J.T @ r) < 1e-12
     assert fit.gradient < 1e-12 and fit.polish_iterations >= 1
-    # and from a start 10 cm away the fit comes to the same point to round-off
+    # and from a start 10 cm away the fit comes to the same point: within a few of the polish's own
+    # stop (a step below POLISH_STEP_TOLERANCE * max(1, |x|), ~3e-12 m here; another BLAS kernel
+    # gave 1e-12 m), where TRF alone differs by ~1e-8 m
+    from servelib.aero.paper import POLISH_STEP_TOLERANCE
+
     again = fit_impact_point(V, A, "vacuum", ball=P["ball"], aero=P["aero"], x0=p + [0.1, -0.1, 0.1])
-    np.testing.assert_allclose(again.point, p, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(again.point, p, rtol=0, atol=10 * POLISH_STEP_TOLERANCE * max(1.0, np.abs(p).max()))
 
 
 def test_gravity_fit_is_the_stationary_point(P, specs):

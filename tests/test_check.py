@@ -19,19 +19,9 @@ from servelib.precision import Precision
 REPO = Path(__file__).resolve().parent.parent
 PAPER = REPO / "paper"
 
-# OpenBLAS kernels the suite emulates, with the CPU flag each needs (a kernel the CPU cannot run
-# is skipped: OpenBLAS would stop on an illegal instruction). benchmarks/bench_check.py runs more.
-KERNELS = {"Prescott": None, "Nehalem": "ssse3", "Haswell": "avx2"}
-
-
-def _cpu_flags() -> set:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
+# OpenBLAS kernels the suite emulates (those of them the CPU can run); benchmarks/bench_check.py
+# runs every kernel of check.OPENBLAS_KERNELS.
+KERNELS = ("Prescott", "Nehalem", "Haswell")
 
 
 def _env(**extra) -> dict:
@@ -50,9 +40,8 @@ def runs(tmp_path_factory):
     paper mode under every kernel the CPU runs (one BLAS thread), both modes with two BLAS threads,
     and paper mode with data in which the lumped arm is 1e-3 longer. Returns {name: (rc, out, err, report)}."""
     tmp = tmp_path_factory.mktemp("check")
-    flags = _cpu_flags()
     jobs = [(f"kernel {k}", ["--mode", "paper"], _env(OPENBLAS_CORETYPE=k, OPENBLAS_NUM_THREADS="1"))
-            for k, need in KERNELS.items() if need is None or need in flags]
+            for k in check.runnable_kernels(KERNELS)]
     jobs.append(("threads 2", ["--mode", "all"], _env(OPENBLAS_NUM_THREADS="2")))
     data = tmp / "data"
     shutil.copytree(REPO / "data", data)

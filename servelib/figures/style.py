@@ -35,7 +35,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from servelib.errors import InputError  # noqa: E402
 from servelib.io import atomic_path  # noqa: E402
-from servelib.precision import Precision, snap  # noqa: E402
+from servelib.precision import Precision, round_sig, snap  # noqa: E402
 from servelib.provenance import _check_provenance  # noqa: E402
 from servelib.provenance import provenance as make_provenance  # noqa: E402
 
@@ -281,7 +281,9 @@ def plotted_data(fig: Figure, digits: int) -> dict:
                          "min": [float(f.min()) if f.size else None for f in fin],
                          "max": [float(f.max()) if f.size else None for f in fin],
                          "points": [[None if not np.isfinite(c[j]) else float(c[j]) for c in coords] for j in idx]}
-    return {"artists": artists, "limits": [_limits(ax) for ax in fig.axes]}
+    # autoscaled limits follow from the snapped data; written at the same digits
+    return {"artists": artists, "limits": [[[round_sig(v, digits) for v in lim] for lim in _limits(ax)]
+                                           for ax in fig.axes]}
 
 
 def _atomic_savefig(fig: Figure, path: Path, fmt: str, **kw) -> None:
