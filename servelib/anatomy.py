@@ -49,7 +49,10 @@ What ``paper12`` cannot show: the elbow. The paper's theta7 (the 'elbow' angle o
 hinge at the shoulder centre, followed by one rigid shoulder-to-wrist segment; there is no joint
 between a humerus and a forearm, so neither an elbow varus moment (Elliott et al. 2003 measure
 67.6 N m) nor an elbow flexion moment exists in the model. The ``shoulder`` moment carries the
-whole arm; its component on the theta7 axis is the lumped joint in the elbow's place. ``arm14``
+whole arm; its component on the theta7 axis is the lumped joint in the elbow's place. Without a
+forearm that turns about the humerus there is no maximal external rotation either (the event of
+Elliott et al.'s moments and of Fleisig et al.'s 172 deg, :func:`trunk_external_rotation`), so
+``paper12`` is never compared at MER (:func:`has_elbow`). ``arm14``
 has an elbow; its varus moment is the ``elbow`` moment on the axis normal to the flexion axis and
 the forearm's long axis, in the frame after flexion (positive = varus, resisting valgus; the
 chain file's ``anatomy.elbow_varus``).
@@ -305,26 +308,26 @@ def _table_moments(model: ChainModel, body: BodyParams, W: InterfaceWrenches) ->
 # --------------------------------------------------------------------------------------------------
 # Events of the swing: maximal external rotation (MER), measured as Fleisig et al. measure it
 # --------------------------------------------------------------------------------------------------
+def has_elbow(model: ChainModel) -> bool:
+    """Whether ``model`` has an elbow: an ``upper_arm`` and a ``forearm`` body (``arm14``). A chain
+    whose arm is one rigid shoulder-to-wrist segment (``paper12``, Sec. 2) has neither a forearm
+    direction about the humerus nor, therefore, a maximal external rotation."""
+    return "upper_arm" in model.bodies and "forearm" in model.bodies
+
+
 def arm_axes(model: ChainModel, q, state=None) -> tuple:
     """``(h, f, anterior)`` (N, 3) world unit vectors: the humerus's long axis (shoulder to elbow),
-    the forearm's (elbow to wrist) and the trunk's anterior axis (ISB thorax X = torso +y).
-
-    On ``arm14`` from the joint centres (``points``: shoulder, elbow, wrist). On ``paper12`` the
-    humerus is the upper-arm line (the frame after theta6, +x) and the forearm the rigid arm after
-    the lumped elbow theta7 (shoulder centre to wrist, Sec. 2.3)."""
+    the forearm's (elbow to wrist) and the trunk's anterior axis (ISB thorax X = torso +y), from the
+    joint centres (``points``: shoulder, elbow, wrist). :class:`InputError` on a chain without an
+    elbow (:func:`has_elbow`)."""
+    if not has_elbow(model):
+        raise InputError(f"chain {model.name!r} has no elbow (no upper_arm and forearm bodies): the forearm's "
+                         "rotation about the humerus, and with it maximal external rotation, is undefined")
     st = forward_kinematics(model, np.atleast_2d(q)) if state is None else state
     b = list(model.bodies)
     anterior = st.R_body[:, b.index("torso"), :, 1]
-    if "upper_arm" in b and "forearm" in b:
-        sh, el, wr = (st.o_body[:, b.index(n)] for n in ("upper_arm", "forearm", "hand"))
-        h = el - sh
-    elif model.name == DEFAULT_CHAIN:
-        sh, wr = st.o_body[:, b.index("arm")], st.o_body[:, b.index("hand")]
-        el = sh
-        h = st.R_joint[:, 5, :, 0]
-    else:
-        raise InputError(f"chain {model.name!r} has neither an upper_arm and a forearm nor paper12's arm")
-    f = wr - el
+    sh, el, wr = (st.o_body[:, b.index(n)] for n in ("upper_arm", "forearm", "hand"))
+    h, f = el - sh, wr - el
     return (h / np.linalg.norm(h, axis=-1, keepdims=True), f / np.linalg.norm(f, axis=-1, keepdims=True), anterior)
 
 

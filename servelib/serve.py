@@ -613,8 +613,9 @@ def _lit_row(lit, key: str, unit: str, quantity: str, model: float, model_time: 
     ref = lit.number(key, unit)
     return {"quantity": quantity, "event": lit.descriptor(key, "event"), "group": lit.descriptor(key, "group"),
             "frame": lit.descriptor(key, "frame"), "sign": lit.descriptor(key, "sign"), "model_frame": model_frame,
-            "model": float(model), "model_time_before_impact_s": None if model_time is None else float(model_time),
-            "literature": ref, "unit": unit, "ratio": float(model) / ref, "source": e.source}
+            "model": None if model is None else float(model),
+            "model_time_before_impact_s": None if model_time is None else float(model_time),
+            "literature": ref, "unit": unit, "ratio": None if model is None else float(model) / ref, "source": e.source}
 
 
 def literature_rows(r: pipeline.ServeResult, sex: str, bw_height: float) -> list:
@@ -642,12 +643,19 @@ def literature_rows(r: pipeline.ServeResult, sex: str, bw_height: float) -> list
     T = float(r.t[-1])
     before = lambda k: T - float(r.t[k])  # noqa: E731
     m = anatomy.anatomical_moments(r.model, r.body, r.q, r.qd, r.qdd, None if r.hip is None else r.hip.a_root(r.t, T))
-    er, _ = anatomy.trunk_external_rotation(r.model, r.q, r.chain,
-                                            np.deg2rad(ev.number("events.er_branch_low", "deg", -360.0, 360.0)))
-    k = anatomy.mer_sample(r.model, r.q, np.deg2rad(ev.number("events.mer_min_elbow_flexion", "deg", 0.0, 90.0)),
-                           r.chain, np.deg2rad(ev.number("events.er_branch_low", "deg", -360.0, 360.0)))
-    rows = [_lit_row(lit, "fleisig2003.posture.max_external_rotation", "deg", "shoulder external rotation at MER",
-                     np.rad2deg(er[k]), before(k), "trunk-referenced (servelib.anatomy.trunk_external_rotation)")]
+    if anatomy.has_elbow(r.model):
+        er, _ = anatomy.trunk_external_rotation(r.model, r.q, r.chain,
+                                                np.deg2rad(ev.number("events.er_branch_low", "deg", -360.0, 360.0)))
+        k = anatomy.mer_sample(r.model, r.q, np.deg2rad(ev.number("events.mer_min_elbow_flexion", "deg", 0.0, 90.0)),
+                               r.chain, np.deg2rad(ev.number("events.er_branch_low", "deg", -360.0, 360.0)))
+        rows = [_lit_row(lit, "fleisig2003.posture.max_external_rotation", "deg", "shoulder external rotation at MER",
+                         np.rad2deg(er[k]), before(k), "trunk-referenced (servelib.anatomy.trunk_external_rotation)")]
+    else:  # one rigid shoulder-to-wrist arm: no forearm about the humerus, no MER (servelib.anatomy.has_elbow)
+        k, none = None, "not compared: the chain has no elbow, so no maximal external rotation"
+        rows = [_lit_row(lit, "fleisig2003.posture.max_external_rotation", "deg", "shoulder external rotation at MER",
+                         None, None, none)]
+        rows += [_lit_row(lit, f"elliott2003.{group}.{name}_moment", "N m", f"{name.replace('_', ' ')} moment at MER",
+                          None, None, none) for name in LITERATURE_MOMENTS]
     g = load("body").array("gravity.g", "m/s^2", (3,))
     spine = r.chain.R_body[-1, list(r.model.bodies).index("torso"), :, 2]
     held = " (an input: the IK holds the trunk at its reference, ik.held)" if impact_posture_inputs(r) else ""
@@ -656,7 +664,7 @@ def literature_rows(r: pipeline.ServeResult, sex: str, bw_height: float) -> list
                          "elevation of the torso's long axis (hip to sternal notch) above the horizontal" + held))
     for name in LITERATURE_MOMENTS:
         v = getattr(m, name)
-        if v is not None:
+        if v is not None and k is not None:
             rows.append(_lit_row(lit, f"elliott2003.{group}.{name}_moment", "N m",
                                  f"{name.replace('_', ' ')} moment at MER", v[k], before(k), "anatomical axes"))
     had = 100.0 * m.shoulder_horizontal_adduction / bw_height

@@ -281,8 +281,9 @@ def write_table1(rows: dict, out_dir, *, provenance: dict | None = None) -> tupl
 LAW_COLUMNS = (("T", "T", "s", 3), ("cost", "own cost", "-", ".4g"), ("iterations", "iterations", "1", 0),
                ("trunk_peak", "peak trunk |tau1..3|", "N m", 0),
                ("anatomical_peak.shoulder_internal_rotation", "shoulder IR moment at MER", "N m", 1),
-               ("shoulder_ir_ratio", "IR at MER / 64.9 N m (Elliott et al. 2003, men, at MER)", "1", 2),
+               ("shoulder_ir_ratio", "IR at MER / Elliott et al. 2003 at MER (the player's group)", "1", 2),
                ("anatomical_peak.shoulder_horizontal_adduction_pct_bw_height", "peak horizontal adduction (+ adduction)", "% BW height", 1),
+               ("shoulder_hadd_ratio", "peak horizontal adduction / Elliott et al. 2003 peak (the player's group)", "1", 2),
                ("anatomical_peak.wrist_flexion", "peak wrist flexion moment", "N m", 1),
                ("anatomical_peak.wrist_radial_deviation", "peak radial-deviation moment", "N m", 1),
                ("speed_ratio_max", "largest speed / Fleisig mean", "1", 2),
@@ -297,13 +298,13 @@ def _law_cell(L: dict, key: str):
         return " / ".join(f"{1e3 * (L['T'] - L['sequence_time'][b]):.0f}" for b in ("torso", "arm", "hand", "racket"))
     if key == "goals_met":
         g = L["goals"]
-        return "".join("y" if g[k] else "n" for k in ("shoulder_ir_in_band", "trunk_within_bound",
+        return "".join("-" if g[k] is None else "y" if g[k] else "n" for k in ("shoulder_ir_in_band", "trunk_within_bound",
                                                        "speeds_within_band", "proximal_to_distal",
                                                        "no_joint_at_cap_at_impact"))
     v = L
     for part in key.split("."):
         v = v[part]
-    return v
+    return "n/a" if v is None else v  # a value at an event the chain cannot show (MER without an elbow)
 
 
 def write_laws_table(results: dict, out_dir, *, provenance: dict | None = None) -> tuple:
@@ -332,6 +333,10 @@ def write_laws_table(results: dict, out_dir, *, provenance: dict | None = None) 
                 (f"{v:{d}}" if isinstance(d, str) else f"{v:.{d}f}")
                 if isinstance(v, (float, int)) and not isinstance(v, bool) else str(v)
                 for v, (_, _, _, d) in zip(vals, LAW_COLUMNS)) + " |")
+    if any(" n/a |" in line for line in md):
+        md += ["", "n/a: the chain has no elbow (one rigid shoulder-to-wrist arm), so it has no maximal external "
+                   "rotation, the event of Elliott et al. 2003's moments (servelib.anatomy.has_elbow); the goal "
+                   "letter of the IR band is then '-' (not evaluable) and the plausibility verdict uses the other goals."]
     atomic_write_text(out / "laws.csv", buf.getvalue())
     atomic_write_text(out / "laws.md", "\n".join(md) + "\n")
     return out / "laws.csv", out / "laws.md"

@@ -368,8 +368,10 @@ def test_law_comparison_on_arm14(postures, tp, swings):
                                                                                    rel=1e-9)
     assert d["anatomical_peak"]["mer_time_before_impact"] == pytest.approx(float(c.t[-1] - c.t[k]), abs=1e-15)
     assert d["trunk_peak"] == pytest.approx(float(np.max(np.abs(c.torques.tau[:, :3]))))
+    # Fleisig et al. 2003 measure elbow *extension*: joint 9 is flexion positive (ISB), so the
+    # compared rate is the largest of -qd9 (signed), not of |qd9|
     assert d["speed_ratio_fleisig"]["elbow_extension"] == pytest.approx(
-        float(np.max(np.abs(c.qd[:, 8]))) / np.deg2rad(1510.0), rel=1e-12)
+        float(np.max(-c.qd[:, 8])) / np.deg2rad(1510.0), rel=1e-12)
 
 
 def test_paper12_reads_the_paper_inputs():

@@ -52,11 +52,20 @@ def test_anatomical_peaks_are_servelib_anatomy_on_the_samples(case, law):
     q, qd, qdd = c.result.evaluate(np.linspace(0.0, c.T, SAMPLES))
     A = anatomy.anatomical_moments(model, body, q, qd, qdd)
     a = c.anatomical_peaks()
-    # Elliott et al. 2003 report the moment at maximal external rotation: the model's own MER sample
-    k = anatomy.mer_sample(model, q, c.plausibility.mer_min_elbow_flexion, branch_low=c.plausibility.er_branch_low)
-    assert a["shoulder_internal_rotation"] == pytest.approx(float(A.shoulder_internal_rotation[k]), rel=1e-12)
+    # Elliott et al. 2003 report the moment at maximal external rotation; the paper's arm is one
+    # rigid shoulder-to-wrist segment (no elbow), so there is no such event and nothing at it
+    with pytest.raises(InputError, match="no elbow"):
+        anatomy.mer_sample(model, q, c.plausibility.mer_min_elbow_flexion, branch_low=c.plausibility.er_branch_low)
+    assert a["shoulder_internal_rotation"] is None and a["mer_time_before_impact"] is None
+    assert "elbow_varus" not in a
     assert a["shoulder_internal_rotation_peak"] == pytest.approx(float(A.shoulder_internal_rotation.max()), rel=1e-12)
-    assert a["mer_time_before_impact"] == pytest.approx(c.T * (1 - k / (SAMPLES - 1)), abs=1e-12)
+    d = c.as_dict(series=False)
+    assert d["shoulder_ir_ratio"] is None and d["goals"]["shoulder_ir_in_band"] is None
+    assert d["goals_not_evaluable"] == ["shoulder_ir_in_band"]
+    assert d["plausible"] == all(v for k, v in d["goals"].items() if k != "shoulder_ir_in_band")
+    assert d["shoulder_hadd_ratio"] == pytest.approx(
+        100.0 * float(A.shoulder_horizontal_adduction.max()) / c.plausibility.bw_height / c.plausibility.hadd_reference,
+        rel=1e-12)
     # the peak of the adduction sign, signed (not the largest magnitude of either sign)
     assert a["shoulder_horizontal_adduction"] == pytest.approx(float(A.shoulder_horizontal_adduction.max()), rel=1e-12)
     assert a["wrist_flexion"] == pytest.approx(float(np.abs(A.wrist_flexion).max()), rel=1e-12)
@@ -143,7 +152,9 @@ def test_law_comparison_bars_are_the_results(case):
     res = _fig_results(cmp)
     fig, axes = fig_laws.law_comparison_figure(res, res["plausibility"])
     heights = [p.get_height() for p in axes[0].patches if p.get_width() < 1.0]
-    assert heights == pytest.approx([res["serves"]["kick"]["laws"][n]["shoulder_ir_ratio"] for n in FAST])
+    # no law has a value at MER on the paper's chain (no elbow): the first panel is the adduction ratio
+    assert heights == pytest.approx([res["serves"]["kick"]["laws"][n]["shoulder_hadd_ratio"] for n in FAST])
+    assert "adduction" in axes[0].get_ylabel()
     trunk = [p.get_height() for p in axes[1].patches]
     assert trunk == pytest.approx([res["serves"]["kick"]["laws"][n]["trunk_peak"] for n in FAST])
 

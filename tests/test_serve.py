@@ -166,6 +166,26 @@ def test_design_of_the_physics_flat_equals_run():
     assert d.result.swing.T == run.swing.T
 
 
+def test_paper12_is_not_compared_at_maximal_external_rotation():
+    """The paper's arm is one rigid shoulder-to-wrist segment: no forearm turns about a humerus, so
+    maximal external rotation is undefined and the values Elliott et al. 2003 and Fleisig et al. 2003
+    give at MER are listed with no model value (not set against the swing's peak); the peaks of one
+    sign and the speeds are still compared, the adduction peak against a hand search of the series."""
+    from servelib import anatomy
+
+    d = serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": 50}, "aim": {"target": "T"}}))
+    rows = {row["quantity"]: row for row in serve.literature_comparison(d)}
+    for q in ("shoulder external rotation at MER", "shoulder internal rotation moment at MER", "elbow varus moment at MER"):
+        assert rows[q]["model"] is None and rows[q]["ratio"] is None and "no elbow" in rows[q]["model_frame"]
+    r = d.result
+    m = anatomy.anatomical_moments(r.model, r.body, r.q, r.qd, r.qdd)
+    bwh = float(np.linalg.norm(load("body").array("gravity.g", "m/s^2", (3,)))) * d.request.player.mass * d.request.player.height
+    had = rows["shoulder horizontal adduction moment, peak"]
+    assert had["model"] == pytest.approx(100.0 * float(np.max(m.shoulder_horizontal_adduction)) / bwh, rel=1e-12)
+    with pytest.raises(InputError, match="no elbow"):
+        anatomy.arm_axes(r.model, r.q)
+
+
 def test_requested_T_and_km_per_h():
     req = serve.ServeRequest.from_dict({"ball": {"speed": "180 km/h"}, "aim": {"target": "body"},
                                         "model": {"T": 0.3}})

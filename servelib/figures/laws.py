@@ -6,7 +6,8 @@ Both read the ``results.json`` object (``serves.<serve>.laws.<law>``, written by
 
 * :func:`law_comparison_figure`: per law (x, named with its plausibility verdict) and serve (bars),
   the shoulder internal-rotation moment at the swing's maximal external rotation as a multiple of
-  Elliott et al. 2003's mean at MER (band of data/laws.toml shaded), the peak
+  Elliott et al. 2003's mean at MER (band of data/laws.toml shaded; on a chain without an elbow,
+  which has no MER, the horizontal-adduction peak of the adduction sign over Elliott's), the peak
   trunk torque |tau_1..3| (N m, log axis, bound dashed) and the largest peak joint speed as a
   multiple of Fleisig et al. 2003's mean for that motion (band dashed).
 * :func:`kinematic_sequence_figure`: the coaches' kinematic-sequence plot, one panel per law (rows)
@@ -67,7 +68,12 @@ def law_comparison_figure(results: dict, goals: dict):
     fig, axes = figure(1, 3, width="double", aspect=0.36)
     x = np.arange(len(names))
     wbar = 0.8 / len(serves)
-    panels = (("shoulder_ir_ratio", "shoulder IR moment at MER\n/ Elliott 2003 at MER", False),
+    # A chain without an elbow has no maximal external rotation (servelib.anatomy.has_elbow): its first
+    # panel is the horizontal-adduction peak of the adduction sign, the one Elliott et al. 2003 report.
+    at_mer = any(results["serves"][s]["laws"][n].get("shoulder_ir_ratio") is not None for s in serves for n in names)
+    first = (("shoulder_ir_ratio", "shoulder IR moment at MER\n/ Elliott 2003 at MER", False) if at_mer else
+             ("shoulder_hadd_ratio", "peak horizontal adduction\n/ Elliott 2003 peak", False))
+    panels = (first,
               ("trunk_peak", r"peak trunk $|\tau_{1..3}|$ (N m)", True),
               ("speed_ratio_max", "largest peak joint speed\n/ Fleisig 2003 mean", False))
     for ax, (key, label, log) in zip(axes, panels):
@@ -79,12 +85,16 @@ def law_comparison_figure(results: dict, goals: dict):
         ax.set_ylabel(label)
         if log:
             ax.set_yscale("log")
-    axes[0].axhspan(*goals["ir_band"], color="0.85", zorder=0)
+    if at_mer:
+        axes[0].axhspan(*goals["ir_band"], color="0.85", zorder=0)
+    else:
+        axes[0].axhline(1.0, color="0.5", ls=":", lw=0.8)
     axes[1].axhline(goals["trunk_max"], color="k", ls="--", lw=0.8)
     axes[2].axhline(goals["speed_factor"], color="k", ls="--", lw=0.8)
     axes[2].axhline(1.0, color="0.5", ls=":", lw=0.8)
     h = [Patch(color=SERVE_COLORS[s]) for s in serves] + [Patch(color="0.85"), Line2D([], [], color="k", ls="--", lw=0.8)]
-    legends_above(fig, axes[1], (h, serves + ["plausible band", "bound"]))
+    legends_above(fig, axes[1], (h if at_mer else h[:len(serves)] + h[-1:],
+                                 serves + (["plausible band"] if at_mer else []) + ["bound"]))
     return fig, axes
 
 

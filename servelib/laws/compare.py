@@ -62,6 +62,8 @@ class Plausibility:
     mer_min_elbow_flexion: float = 0.0
     er_branch_low: float = -np.pi / 2
     sex: str = "male"
+    #: ``{name: +1 | -1 | 0}``: the measured sense of each motion of ``fleisig`` (0: a magnitude).
+    fleisig_sign: dict | None = None
 
     @classmethod
     def from_data(cls, traj) -> "Plausibility":
@@ -79,7 +81,8 @@ class Plausibility:
                    * b.number("subject.mass", "kg") * b.number("subject.stature", "m"),
                    at_cap_fraction=d.number("plausibility.at_cap_fraction", "1", 0.0, 1.0),
                    mer_min_elbow_flexion=np.deg2rad(d.number("events.mer_min_elbow_flexion", "deg", 0.0, 90.0)),
-                   er_branch_low=np.deg2rad(d.number("events.er_branch_low", "deg", -360.0, 360.0)), sex=traj.sex)
+                   er_branch_low=np.deg2rad(d.number("events.er_branch_low", "deg", -360.0, 360.0)), sex=traj.sex,
+                   fleisig_sign=dict(traj.physiology_sign or {}))
 
 
 @dataclass(frozen=True)
@@ -133,8 +136,11 @@ class LawComparison:
         return np.max(np.abs(self.qd), axis=0)
 
     @property
-    def mer_index(self) -> int:
-        """The sample of maximal external rotation (:func:`servelib.anatomy.mer_sample`)."""
+    def mer_index(self) -> int | None:
+        """The sample of maximal external rotation (:func:`servelib.anatomy.mer_sample`); ``None`` on a
+        chain without an elbow (:func:`servelib.anatomy.has_elbow`), where MER is undefined."""
+        if not anatomy.has_elbow(self.chain_model):
+            return None
         p = self.plausibility
         return anatomy.mer_sample(self.chain_model, self.q, p.mer_min_elbow_flexion, self.chain, p.er_branch_low)
 
@@ -143,17 +149,18 @@ class LawComparison:
         (+ internal; and its largest internal value over the swing, ``..._peak``), the largest
         horizontal adduction (+ adduction, signed: negative when the swing never adducts) and in %
         BW x height; |wrist flexion|, |radial deviation| (peaks of either sign, no measured
-        reference); MER's time before impact (s)."""
+        reference); MER's time before impact (s). The values at MER are ``None`` on a chain without
+        an elbow (:attr:`mer_index`): no such event to compare at."""
         m, k = self.moments, self.mer_index
         had = float(np.max(m.shoulder_horizontal_adduction))
-        out = {"shoulder_internal_rotation": float(m.shoulder_internal_rotation[k]),
+        out = {"shoulder_internal_rotation": None if k is None else float(m.shoulder_internal_rotation[k]),
                "shoulder_internal_rotation_peak": float(np.max(m.shoulder_internal_rotation)),
-               "mer_time_before_impact": float(self.t[-1] - self.t[k]),
+               "mer_time_before_impact": None if k is None else float(self.t[-1] - self.t[k]),
                "shoulder_horizontal_adduction": had,
                "shoulder_horizontal_adduction_pct_bw_height": 100.0 * had / self.plausibility.bw_height,
                "wrist_flexion": float(np.max(np.abs(m.wrist_flexion))),
                "wrist_radial_deviation": float(np.max(np.abs(m.wrist_radial_deviation)))}
-        if m.elbow_varus is not None:
+        if m.elbow_varus is not None and k is not None:
             out["elbow_varus"] = float(m.elbow_varus[k])
         return out
 
@@ -163,17 +170,29 @@ class LawComparison:
                                                                self.plausibility.at_cap_fraction)
 
     def speed_ratios(self) -> dict:
-        """``{motion: peak speed / Fleisig et al. 2003 mean}`` (1), the motion's fastest joint."""
-        pk = self.peak_speed
-        return {nm: float(pk[np.array(jt) - 1].max() / ref) for nm, (ref, jt) in self.plausibility.fleisig.items()}
+        """``{motion: peak rate / Fleisig et al. 2003 mean}`` (1): the largest rate over the swing of
+        the motion's joints in the motion's measured sense (``fleisig_sign``; a magnitude where it
+        is 0), as :func:`servelib.serve.literature_rows` compares it."""
+        sign = self.plausibility.fleisig_sign or {}
+        out = {}
+        for nm, (ref, jt) in self.plausibility.fleisig.items():
+            rate, sg = self.qd[:, np.asarray(jt) - 1], sign.get(nm, 0)
+            out[nm] = float((np.abs(rate) if sg == 0 else sg * rate).max() / ref)
+        return out
+
+    def shoulder_ir_ratio(self) -> float | None:
+        """The internal-rotation moment at MER over Elliott et al. 2003's at MER (the sex's group);
+        ``None`` where MER is undefined (no elbow)."""
+        v = self.anatomical_peaks()["shoulder_internal_rotation"]
+        return None if v is None else v / self.plausibility.ir_reference
 
     def goals(self) -> dict:
-        """Each goal of [plausibility] -> bool (met)."""
-        p, a = self.plausibility, self.anatomical_peaks()
-        ir = a["shoulder_internal_rotation"] / p.ir_reference
+        """Each goal of [plausibility] -> bool (met), or ``None`` where the chain cannot show the
+        quantity (the IR band at MER on a chain without an elbow)."""
+        p, ir = self.plausibility, self.shoulder_ir_ratio()
         trunk = float(self.peak_tau[self.trunk_joints].max())
         times = [self.sequence_time[b] for b in self.sequence]
-        return {"shoulder_ir_in_band": bool(p.ir_band[0] <= ir <= p.ir_band[1]),
+        return {"shoulder_ir_in_band": None if ir is None else bool(p.ir_band[0] <= ir <= p.ir_band[1]),
                 "trunk_within_bound": bool(trunk <= p.trunk_max),
                 "speeds_within_band": bool(max(self.speed_ratios().values(), default=0.0) <= p.speed_factor),
                 "proximal_to_distal": bool(all(a < b for a, b in zip(times, times[1:]))),
@@ -183,25 +202,28 @@ class LawComparison:
         """The goals' settings as the results record them (``results.json`` ``plausibility``)."""
         p = self.plausibility
         return {"ir_reference": p.ir_reference, "ir_band": list(p.ir_band), "trunk_max": p.trunk_max,
-                "speed_factor": p.speed_factor}
+                "speed_factor": p.speed_factor, "hadd_reference_pct_bw_height": p.hadd_reference,
+                "group": {"male": "men", "female": "women"}[p.sex]}
 
     def as_dict(self, series: bool = True) -> dict:
         """The ``results.json`` object ``serves.<serve>.laws.<law>`` (``paper/README.md``)."""
         r, p = self.result, self.plausibility
-        a = self.anatomical_peaks()
+        a, g = self.anatomical_peaks(), self.goals()
         out = {
             "T": self.T, "cost": float(r.cost), "cost_name": r.cost_name, "solver": r.solver, "status": r.status,
             "iterations": int(r.iterations),
             "tau_peak": {f"theta{j + 1}": float(v) for j, v in enumerate(self.peak_tau)},
             "trunk_peak": float(self.peak_tau[self.trunk_joints].max()),
             "anatomical_peak": a,
-            "shoulder_ir_ratio": a["shoulder_internal_rotation"] / p.ir_reference,
+            "shoulder_ir_ratio": self.shoulder_ir_ratio(),
+            "shoulder_hadd_ratio": a["shoulder_horizontal_adduction_pct_bw_height"] / p.hadd_reference,
             "speed_peak": {f"theta{j + 1}": float(v) for j, v in enumerate(self.peak_speed)},
             "speed_ratio_fleisig": self.speed_ratios(),
             "sequence_time": {b: float(self.sequence_time[b]) for b in self.sequence},
             "sequence_peak_speed": {b: float(np.max(self.segment_speed[b])) for b in self.sequence},
-            "goals": self.goals(),
-            "plausible": all(self.goals().values()),
+            "goals": g,
+            "plausible": all(v for v in g.values() if v is not None),
+            "goals_not_evaluable": [k for k, v in g.items() if v is None],
             "at_speed_cap_at_impact": [f"theta{j}" for j in self.at_cap()],
         }
         if series:
