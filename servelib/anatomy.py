@@ -342,14 +342,22 @@ def trunk_external_rotation(model: ChainModel, q, state=None, branch_low: float 
     sample in ``[branch_low, branch_low + 2 pi)``), and ``sin_elbow`` (N,) the sine of the angle
     between forearm and humerus (the length of the projected forearm): the angle is undefined
     where the elbow is straight."""
+    er, s = external_rotation_angle(model, q, state)
+    er = np.unwrap(er)
+    er += 2 * np.pi * np.floor((branch_low + 2 * np.pi - er[0]) / (2 * np.pi))
+    return er, s
+
+
+def external_rotation_angle(model: ChainModel, q, state=None) -> tuple:
+    """The angle of :func:`trunk_external_rotation` sample by sample, in ``(-pi, pi]`` (not
+    unwrapped: each row of ``q`` on its own, as a linearisation's perturbed postures need), and
+    ``sin_elbow``. ``(er, sin_elbow)``, (N,) rad and (N,)."""
     h, f, a = arm_axes(model, q, state)
     fp = f - np.einsum("ni,ni->n", f, h)[:, None] * h
     r0 = a - np.einsum("ni,ni->n", a, h)[:, None] * h
     r0 /= np.linalg.norm(r0, axis=-1, keepdims=True)
     r90 = np.cross(h, r0)
-    er = np.unwrap(np.arctan2(np.einsum("ni,ni->n", fp, r90), np.einsum("ni,ni->n", fp, r0)))
-    er += 2 * np.pi * np.floor((branch_low + 2 * np.pi - er[0]) / (2 * np.pi))
-    return er, np.linalg.norm(fp, axis=-1)
+    return np.arctan2(np.einsum("ni,ni->n", fp, r90), np.einsum("ni,ni->n", fp, r0)), np.linalg.norm(fp, axis=-1)
 
 
 def mer_sample(model: ChainModel, q, min_elbow_flexion: float, state=None, branch_low: float = -np.pi / 2) -> int:

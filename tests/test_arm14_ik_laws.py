@@ -20,6 +20,7 @@ References, each independent of the code under test:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -28,6 +29,7 @@ import pytest
 from servelib import aero, body, dynamics, ik, laws, serve, trajectory
 from servelib.kinematics import ChainModel, forward_kinematics, load_chain
 from servelib.laws.common import LIMIT_ATOL
+from servelib.params import load
 
 ARM14 = ChainModel.from_data(chain="arm14")
 SPEC = load_chain("arm14")
@@ -193,6 +195,58 @@ def test_limit_enforcing_laws_stay_inside_ranges_and_caps(postures, swings, law)
         q, qd, _ = r.evaluate(np.linspace(0.0, r.T, 3001))
         assert np.all(q >= s_.lower - LIMIT_ATOL) and np.all(q <= s_.upper + LIMIT_ATOL)
         assert np.all(np.abs(qd) <= s_.speed_cap + LIMIT_ATOL)
+
+
+def test_torque_law_bounds_the_trunk_referenced_external_rotation(postures, tp, swings):
+    """Fleisig et al. 2003 measure external rotation as the forearm about the humerus relative to
+    the trunk; the ISB joint-8 range is in the girdle's frame. The torque law bounds the measured
+    angle: sampled on 3001 points (not the law's Gauss nodes) wherever the elbow is flexed enough
+    to define it, it stays within 0.05 deg of the bound (between nodes the bound is not imposed),
+    and the same serve with the bound lifted goes past it, so the bound is what holds it."""
+    from servelib import anatomy
+
+    s_ = laws.LawSettings.from_data(ARM14, traj=tp)
+    assert np.rad2deg(s_.er_max) == pytest.approx(
+        load("laws").number("limits.external_rotation_factor", "1")
+        * load("literature").number("fleisig2003.posture.max_external_rotation", "deg"), rel=1e-12)
+    P, r = postures["flat"], swings["flat", "torque"]
+    q = r.evaluate(np.linspace(0.0, r.T, 3001))[0]
+    er, sin_e = anatomy.trunk_external_rotation(ARM14, q, branch_low=s_.er_branch_low)
+    flexed = sin_e >= np.sin(s_.er_min_elbow_flexion)
+    assert np.rad2deg(er[flexed].max() - s_.er_max) < 0.05
+    free = dataclasses.replace(s_, er_max=np.inf)
+    b = dynamics.BodyParams.from_data(P.model)
+    r0 = laws.plan("torque", P.model, tp.q_initial, P.ik.q, P.racket.v_racket_W, traj=tp, body=b, settings=free)
+    q0 = r0.evaluate(np.linspace(0.0, r0.T, 3001))[0]
+    er0, s0 = anatomy.trunk_external_rotation(ARM14, q0, branch_low=s_.er_branch_low)
+    assert np.rad2deg(er0[s0 >= np.sin(s_.er_min_elbow_flexion)].max() - s_.er_max) > 2.0
+    assert r.info["er_violation"] <= s_.er_atol and r0.info["er_violation"] == 0.0
+
+
+def test_external_rotation_rows_are_the_derivative_along_the_control_points(postures, tp):
+    """The torque law's linearised bound (d er / d q by differences on q, chained through the spline
+    basis) against a central difference of the angle along a random direction of the control points."""
+    from servelib.laws import effort
+    from servelib.laws.common import ExternalRotationBound
+
+    P = postures["flat"]
+    s_ = laws.LawSettings.from_data(ARM14, traj=tp)
+    b = dynamics.BodyParams.from_data(P.model)
+    qI, qF, v, J, free = laws.common.check_inputs(P.model, tp.q_initial, P.ik.q, P.racket.v_racket_W, tp.free)
+    qp, x, _, _ = effort.solve_effort(P.model, b, qI, qF, v, J, free, 0.3, s_.torque_segments, s_)
+    er = ExternalRotationBound(P.model, qp, s_)
+    G, h = er.rows(x)
+    d = np.random.default_rng(3).standard_normal(x.size)
+    eps = 1e-6
+    (ep, sin_e), (em, _) = er.angle(x + eps * d), er.angle(x - eps * d)
+    fd = (ep - em) / (2 * eps)
+    ok = sin_e >= np.sin(0.5 * s_.er_min_elbow_flexion)       # where the bound is linearised
+    assert ok.sum() > 10 and np.all(G[~ok] == 0.0)
+    np.testing.assert_allclose(G[ok] @ d, fd[ok], rtol=1e-4, atol=1e-6 * np.max(np.abs(fd[ok])))
+    # the bound rows say er + G (x' - x) <= er_max
+    np.testing.assert_allclose(h[ok] - G[ok] @ x, s_.er_max - er.angle(x)[0][ok], atol=1e-12)
+    # the effort law meets the bound too (sequential linearisation), within its tolerance
+    assert er.violation(x) <= s_.er_atol
 
 
 @pytest.mark.parametrize("law", ("paper", "min_jerk"))

@@ -64,6 +64,12 @@ class LawSettings:
     daqp_primal_tol, daqp_dual_tol, daqp_iter_limit : DAQP settings.
     torque_T : how the torque law chooses ``T`` when not given: ``"effort"`` (the effort law's choice) or
         ``"grid"`` (its own least cost on the window grid).
+    er_max, er_min_elbow_flexion : the torque law's bound on the trunk-referenced external rotation
+        (:func:`servelib.anatomy.trunk_external_rotation`), rad, ``inf`` on a chain without an elbow,
+        and the least elbow flexion of the samples it applies at, rad (``data/laws.toml``
+        limits.external_rotation_factor); ``er_branch_low``: the branch of its first sample, rad;
+        ``er_atol``: the excess over the bound allowed at the converged swing, rad; ``er_rounds``: the
+        effort law's linearisations of it at most.
     """
 
     T_min: float
@@ -96,6 +102,13 @@ class LawSettings:
     daqp_dual_tol: float = 1e-12
     daqp_iter_limit: int = 10_000
     torque_T: str = "effort"
+    #: The torque law's bound on the trunk-referenced external rotation (rad; ``inf``: none, a chain
+    #: without an elbow) and the least elbow flexion (rad) of the samples it applies at.
+    er_max: float = np.inf
+    er_min_elbow_flexion: float = 0.0
+    er_branch_low: float = -np.pi / 2
+    er_atol: float = 1e-6
+    er_rounds: int = 20
     #: Joint groups (name -> joint numbers) of the torque scales and the reports (:data:`GROUPS` on paper12).
     groups: dict = field(default_factory=lambda: dict(GROUPS))
 
@@ -217,6 +230,15 @@ class LawSettings:
             torque_T=d.string("torque.T_rule", TORQUE_T_RULES),
             groups=groups,
         )
+        from servelib import anatomy
+
+        if model is not None and anatomy.has_elbow(model):
+            kw["er_max"] = np.deg2rad(d.number("limits.external_rotation_factor", "1", 0.5, 2.0)
+                                      * load("literature").number("fleisig2003.posture.max_external_rotation", "deg"))
+            kw["er_min_elbow_flexion"] = np.deg2rad(d.number("events.mer_min_elbow_flexion", "deg", 0.0, 90.0))
+            kw["er_branch_low"] = np.deg2rad(d.number("events.er_branch_low", "deg", -360.0, 360.0))
+            kw["er_atol"] = d.number("limits.external_rotation_atol", "rad", 0.0, 0.1)
+            kw["er_rounds"] = int(d.number("effort.er_rounds", "1", 1, 1000))
         kw.update(overrides)
         return cls(**kw)
 
@@ -490,6 +512,71 @@ def spline_constraints(spline: Spline, qI, qF, v, J, free, s: LawSettings) -> Sp
     return SplineQP(spline, free.copy(), A, l, u, 3, nf * m, base, E, Jf.copy(), v.copy())
 
 
+class ExternalRotationBound:
+    """The bound ``er(q(t_k)) <= er_max`` (:attr:`LawSettings.er_max`) on the trunk-referenced
+    external rotation (:func:`servelib.anatomy.trunk_external_rotation`, the angle Fleisig et al.
+    2003 measure) at the Gauss nodes ``t_k`` of ``qp``'s spline, linearised about an iterate ``x``:
+    rows ``G x <= h`` with ``G[k, a m + i] = d er_k / d q_a * B0[k, i]`` (``B0``: the basis on the
+    interior control points; ``d er / d q`` by central differences, step ``fd_step_q``, on the angle
+    sample by sample so that no perturbation crosses the unwrapping).
+
+    The angle is defined where the elbow is flexed (:attr:`LawSettings.er_min_elbow_flexion`, the
+    MER event's threshold): the bound is measured there (:meth:`violation`) and linearised wherever
+    the elbow is flexed at least half as much, so that a node flexing past the threshold in a step
+    was already bounded (:meth:`rows`: one per node, zero with an infinite bound elsewhere;
+    :func:`with_rows` drops those)."""
+
+    def __init__(self, model: ChainModel, qp: "SplineQP", s: LawSettings):
+        self.model, self.qp, self.s = model, qp, s
+        self.t = qp.spline.quadrature(s.gauss_points)[0]
+        self.Bc = qp.spline.basis(self.t)                  # (K, n) on all control points
+        self.B0 = self.Bc @ qp.E                            # (K, m) on the interior ones
+        self.idx = np.flatnonzero(qp.free)
+
+    def angle(self, x):
+        """``(er, sin_elbow)`` at the nodes: the unwrapped angle (rad) and the elbow's sine."""
+        from servelib import anatomy
+
+        return anatomy.trunk_external_rotation(self.model, self.Bc @ self.qp.controls(x),
+                                               branch_low=self.s.er_branch_low)
+
+    def rows(self, x):
+        """``(G, h)``, (K, nf m) and (K,): the bound linearised at ``x``."""
+        from servelib import anatomy
+
+        q = self.Bc @ self.qp.controls(x)
+        K, nf, NJ, h = q.shape[0], self.idx.size, q.shape[1], self.s.fd_step_q
+        er, sin_e = self.angle(x)
+        Q = np.repeat(q[:, None, :], 2 * nf, axis=1)
+        Q[:, np.arange(nf), self.idx] += h
+        Q[:, nf + np.arange(nf), self.idx] -= h
+        a = anatomy.external_rotation_angle(self.model, Q.reshape(-1, NJ))[0].reshape(K, 2 * nf)
+        d = np.angle(np.exp(1j * (a[:, :nf] - a[:, nf:]))) / (2 * h)        # (K, nf) rad/rad
+        G = (d[:, :, None] * self.B0[:, None, :]).reshape(K, -1)
+        on = sin_e >= np.sin(0.5 * self.s.er_min_elbow_flexion)
+        bound = np.where(on, self.s.er_max - er + G @ x, 1e30)
+        G[~on] = 0.0
+        return G, bound
+
+    def violation(self, x) -> float:
+        """The largest excess over the bound at the nodes where the angle is defined, rad (0: none)."""
+        er, sin_e = self.angle(x)
+        ok = sin_e >= np.sin(self.s.er_min_elbow_flexion)
+        return float(max(0.0, np.max(er[ok] - self.s.er_max, initial=0.0)))
+
+
+def with_rows(qp: "SplineQP", l, u, G, h) -> tuple:
+    """``(qp', l', u')``: ``qp`` with the rows ``G x <= h`` whose bound is finite appended after its
+    speed caps (a row without a bound would be a zero row, which an active-set solver may cycle on),
+    and the bounds ``l``, ``u`` extended to them."""
+    import dataclasses
+
+    keep = h < 1e29
+    G, h = G[keep], h[keep]
+    return (dataclasses.replace(qp, A=sp.vstack([qp.A, sp.csc_matrix(G)], format="csc")),
+            np.concatenate([l, np.full(h.size, -1e30)]), np.concatenate([u, h]))
+
+
 @dataclass(frozen=True)
 class WhitenedQP:
     """``min 1/2 x'Px + g'x, l <= A x <= u`` in whitened variables ``z = L' x`` (``P = L L'``):
@@ -577,7 +664,7 @@ def qp_tolerances(s: LawSettings) -> dict:
             "max_iter": s.osqp_max_iter}
 
 
-def daqp_solve(P, g, qp: SplineQP, what: str, s: LawSettings, l=None, u=None, x0=None):
+def daqp_solve(P, g, qp: SplineQP, what: str, s: LawSettings, l=None, u=None, x0=None, infeasible_ok=False):
     """``min 1/2 x'Px + g'x`` under ``qp``'s rows (``l``, ``u`` replace its bounds) by DAQP, the dual
     active-set method of Arnstrom, Bemporad & Axehill 2022 (IEEE TAC 67(8):4220-4234).
 
@@ -588,7 +675,8 @@ def daqp_solve(P, g, qp: SplineQP, what: str, s: LawSettings, l=None, u=None, x0
     inertia-weighted Hessians costs ~8 digits of the 16). ``x0``: a primal start (warm start: its
     nearly active rows seed the active set). Returns ``(x, info)``, ``info`` with ``iterations``,
     ``exitflag``, ``violation`` (largest row violation, rad or rad/s); :class:`SolverError` unless
-    the exit flag is 1 (optimal).
+    the exit flag is 1 (optimal); with ``infeasible_ok`` an infeasible problem (exit -1) or cycling
+    (exit -2) returns ``(None, info)`` instead.
     """
     import daqp
 
@@ -602,9 +690,15 @@ def daqp_solve(P, g, qp: SplineQP, what: str, s: LawSettings, l=None, u=None, x0
     sense = np.zeros(bu.size, dtype=np.int32)
     sense[nb:nb + ne] = 5
     kw = {} if x0 is None else {"primal_start": np.asarray(x0, dtype=float)}
-    x, _, flag, info = daqp.solve(0.5 * (P + P.T), np.asarray(g, dtype=float), np.ascontiguousarray(A[rows]), bu, bl,
-                                  sense, primal_tol=s.daqp_primal_tol, dual_tol=s.daqp_dual_tol,
-                                  iter_limit=s.daqp_iter_limit, **kw)
+    args = (0.5 * (P + P.T), np.asarray(g, dtype=float), np.ascontiguousarray(A[rows]), bu, bl, sense)
+    opts = dict(primal_tol=s.daqp_primal_tol, dual_tol=s.daqp_dual_tol, iter_limit=s.daqp_iter_limit)
+    x, _, flag, info = daqp.solve(*args, **opts, **kw)
+    if flag == -2 and kw:
+        # cycling (exit -2) from the warm start's active set, which nearly dependent rows can cause:
+        # solve again from DAQP's own start
+        x, _, flag, info = daqp.solve(*args, **opts)
+    if flag in (-1, -2) and infeasible_ok:
+        return None, {"iterations": int(info["iterations"]), "exitflag": int(flag), "violation": np.inf}
     if flag != 1 or x is None or not np.all(np.isfinite(x)):
         why = {-1: "infeasible: the limits admit no trajectory of this spline; check the joint ranges, speed caps and T",
                -4: "iteration limit: raise daqp.iter_limit"}.get(int(flag), "see the DAQP exit flags")

@@ -31,8 +31,9 @@ import numpy as np
 
 from servelib import dynamics
 from servelib.errors import SolverError
-from servelib.laws.common import (Spline, T_grid, check_inputs, check_limits, clarabel_solve, daqp_solve, finish,
-                                  osqp_setup, osqp_solve, qp_tolerances, spline_constraints, whiten)
+from servelib.laws.common import (ExternalRotationBound, Spline, T_grid, check_inputs, check_limits, clarabel_solve,
+                                  daqp_solve, finish, osqp_setup, osqp_solve, qp_tolerances, spline_constraints, whiten,
+                                  with_rows)
 
 
 def effort_qp(model, body, qI, qF, v, J, free, T, segments, settings):
@@ -58,13 +59,31 @@ def solve_effort(model, body, qI, qF, v, J, free, T, segments, settings, cross_c
     qp, P, g, c0, _ = effort_qp(model, body, qI, qF, v, J, free, T, segments, settings)
     sc = float(np.max(np.abs(P)))               # objective scaling (does not move the minimiser)
     what = f"the effort QP (T = {T:g} s)"
-    w = whiten(P / sc, g / sc, qp) if (cross_check or settings.qp_solver == "osqp") else None
-    if settings.qp_solver == "daqp":
-        x, inf = daqp_solve(P / sc, g / sc, qp, what, settings)
-        info = {"qp_iterations": inf["iterations"], "qp_status": "optimal", "segments": int(segments)}
-    else:
+
+    def solve(qk, l, u):
+        w = whiten(P / sc, g / sc, qk, l=l, u=u) if (cross_check or settings.qp_solver == "osqp") else None
+        if settings.qp_solver == "daqp":
+            x, inf = daqp_solve(P / sc, g / sc, qk, what, settings, l=l, u=u)
+            return x, w, {"qp_iterations": inf["iterations"], "qp_status": "optimal"}
         x, inf = osqp_solve(osqp_setup(w, settings), w, what, settings)
-        info = {"qp_iterations": int(inf.iter), "qp_status": str(inf.status), "segments": int(segments)}
+        return x, w, {"qp_iterations": int(inf.iter), "qp_status": str(inf.status)}
+
+    x, w, info = solve(qp, qp.l, qp.u)
+    info["segments"], info["er_rounds"] = int(segments), 0
+    if np.isfinite(settings.er_max):
+        # the bound on the trunk-referenced external rotation, by sequential linearisation: each round
+        # solves the QP with the bound linearised at the previous solution (ExternalRotationBound)
+        er = ExternalRotationBound(model, qp, settings)
+        while er.violation(x) > settings.er_atol:
+            if info["er_rounds"] == settings.er_rounds:
+                raise SolverError(f"effort law (T = {T:g} s): the swing still rotates the shoulder "
+                                  f"{np.rad2deg(er.violation(x)):.2f} deg past the external-rotation bound after "
+                                  f"{settings.er_rounds} linearisations (data/laws.toml effort.er_rounds)")
+            qk, lk, uk = with_rows(qp, qp.l, qp.u, *er.rows(x))
+            x, w, inf = solve(qk, lk, uk)
+            info["qp_iterations"] += inf["qp_iterations"]
+            info["er_rounds"] += 1
+        info["er_violation"] = er.violation(x)
     x = qp.exact_velocity(x)
     cost = 0.5 * float(x @ P @ x) + float(g @ x) + c0
     if cross_check:

@@ -17,7 +17,10 @@ inverse-dynamics call of ``K (1 + 5 nf)`` samples for ``K`` nodes and ``nf`` fre
   ``tau`` is quadratic in ``qd``).
 
 Each Gauss-Newton step solves the convex QP ``min |r + R (x - x_k)|^2`` (``r = sqrt(w W) tau``)
-under the effort law's linear constraints (from rest, theta^f, Eq. 25, ranges, speed caps) and a
+under the effort law's linear constraints (from rest, theta^f, Eq. 25, ranges, speed caps), on a
+chain with an elbow the bound on the trunk-referenced external rotation linearised about the
+iterate (:class:`~servelib.laws.common.ExternalRotationBound`, ``data/laws.toml``
+limits.external_rotation_factor), and a
 trust region ``|x - x_k|_inf <= Delta`` merged into the control-point box rows, in whitened
 variables (:class:`~servelib.laws.common.WhitenedQP`: unit Hessian, dense ``A`` pattern). The
 subproblem solver is DAQP (``data/laws.toml`` qp.solver; dual active set, warm-started from the
@@ -39,8 +42,8 @@ import numpy as np
 
 from servelib import dynamics
 from servelib.errors import SolverError
-from servelib.laws.common import (LIMIT_ATOL, T_grid, check_inputs, check_limits, daqp_solve, finish, osqp_setup,
-                                  osqp_solve, qp_tolerances, whiten)
+from servelib.laws.common import (LIMIT_ATOL, ExternalRotationBound, T_grid, check_inputs, check_limits, daqp_solve,
+                                  finish, osqp_setup, osqp_solve, qp_tolerances, whiten, with_rows)
 from servelib.laws.effort import solve_effort
 
 
@@ -105,14 +108,17 @@ def solve_torque(model, body, qI, qF, v, J, free, T, segments, settings, x0=None
     qp, xe, cost_e, info_e = solve_effort(model, body, qI, qF, v, J, free, T, segments, s)
     x = xe if x0 is None else np.asarray(x0, float)
     pr = _Problem(model, body, qp, s, hip, T)
+    er = ExternalRotationBound(model, qp, s) if np.isfinite(s.er_max) else None
+    rows = None if er is None else er.rows(x)
     r, R = pr.linearise(x)
     f = float(r @ r)
     box = slice(qp.n_eq, qp.n_eq + qp.n_box)
     lo_box, hi_box = qp.l[box].copy(), qp.u[box].copy()
     l, u = qp.l.copy(), qp.u.copy()
-    prob = None
+    prob, prob_shape = None, None
     delta = s.trust_radius
-    history, step, converged, it, n_qp, stop, qp_iters = [f], np.inf, False, 0, 0, "", 0
+    history, step, converged, it, n_qp, stop, qp_iters, n_osqp = [f], np.inf, False, 0, 0, "", 0, 0
+    n_relaxed = 0
     while it < s.max_iter:
         it += 1
         H = 2.0 * R.T @ R / f
@@ -120,13 +126,29 @@ def solve_torque(model, body, qI, qF, v, J, free, T, segments, settings, x0=None
         g = 2.0 * R.T @ (r - R @ x) / f
         l[box], u[box] = np.maximum(lo_box, x - delta), np.minimum(hi_box, x + delta)
         what = f"the torque law's Gauss-Newton step {it} (T = {T:g} s)"
+        qk, lk, uk = (qp, l, u) if rows is None else with_rows(qp, l, u, *rows)
         if s.qp_solver == "daqp":
-            xn, qinfo = daqp_solve(H, g, qp, what, s, l=l, u=u, x0=x if warm else None)
+            xn, qinfo = daqp_solve(H, g, qk, what, s, l=lk, u=uk, x0=x if warm else None, infeasible_ok=rows is not None)
             qp_iters += qinfo["iterations"]
+            if xn is None:
+                # the linearised bound leaves the trust region empty (DAQP: infeasible, or cycling on
+                # it): the rows x already violates may not grow (x itself is feasible then), the
+                # others hold as they are
+                G, h = rows
+                qk, lk, uk = with_rows(qp, l, u, G, np.where(h < 1e29, np.maximum(h, G @ x), h))
+                n_relaxed += 1
+                xn, qinfo = daqp_solve(H, g, qk, what, s, l=lk, u=uk, x0=x if warm else None, infeasible_ok=True)
+                qp_iters += qinfo["iterations"]
+            if xn is None:
+                # DAQP cycles among the nearly dependent bound rows of neighbouring nodes: this step by
+                # OSQP on the whitened problem (unit Hessian), which keeps no active set
+                w = whiten(H, g, qk, l=lk.copy(), u=uk.copy())
+                xn, _ = osqp_solve(osqp_setup(w, s), w, what, s, require_polish=False)
+                n_osqp += 1
         else:
-            w = whiten(H, g, qp, l=l.copy(), u=u.copy())
-            if prob is None:
-                prob = osqp_setup(w, s)             # set up once; later iterates only update A, q, l, u
+            w = whiten(H, g, qk, l=lk.copy(), u=uk.copy())
+            if prob is None or prob_shape != w.A.shape:
+                prob, prob_shape = osqp_setup(w, s), w.A.shape   # set up once per row count; then update A, q, l, u
             else:
                 prob.update(Ax=w.A.T.ravel(), q=w.g, l=w.l, u=w.u)
             xn, _ = osqp_solve(prob, w, what, s, require_polish=False)
@@ -136,12 +158,20 @@ def solve_torque(model, body, qI, qF, v, J, free, T, segments, settings, x0=None
         pred = f - m_new
         rn = pr.residual(xn)
         fn = float(rn @ rn)
+        if er is not None and er.violation(xn) > s.er_atol and pred <= s.cost_rtol * f:
+            # converged on a linearisation of the external-rotation bound that the new iterate leaves
+            # (a node flexed past events.mer_min_elbow_flexion since): take the step, linearise again
+            x, step = xn, float(np.max(np.abs(dx)))
+            r, R = pr.linearise(x)
+            f, rows = float(r @ r), er.rows(xn)
+            history.append(f)
+            continue
         if pred <= s.cost_rtol * f and np.max(np.abs(dx)) < 0.99 * delta:
             # the model's own minimiser lies inside the trust region and promises less than cost_rtol:
             # x is stationary to that tolerance (first-order measure of constrained Gauss-Newton)
             converged = True
             stop = f"model stationary: predicted relative reduction {pred / f:.1e} < cost_rtol, step inside the trust region"
-            if fn < f:
+            if fn < f or (er is not None and er.violation(x) > s.er_atol):   # (x may be a restoration step)
                 step, x, f = float(np.max(np.abs(dx))), xn, fn
                 history.append(f)
             x = qp.exact_velocity(x)
@@ -158,7 +188,9 @@ def solve_torque(model, body, qI, qF, v, J, free, T, segments, settings, x0=None
             r, R = pr.linearise(x)
             f = float(r @ r)
             history.append(f)
-            if rel < s.cost_rtol and step < s.step_tol:
+            if er is not None:
+                rows = er.rows(x)
+            if rel < s.cost_rtol and step < s.step_tol and (er is None or er.violation(x) <= s.er_atol):
                 stop = f"relative cost change {rel:.1e} < cost_rtol and step {step:.1e} rad < step_tol"
                 x = qp.exact_velocity(x)
                 converged = True
@@ -174,9 +206,14 @@ def solve_torque(model, body, qI, qF, v, J, free, T, segments, settings, x0=None
     if not converged:
         raise SolverError(f"torque law: not converged in max_iter = {s.max_iter} Gauss-Newton iterations "
                           f"(T = {T:g} s; last step {step:.2e} rad, cost {f:.6g})")
+    er_viol = 0.0 if er is None else er.violation(x)
+    if er_viol > s.er_atol:
+        raise SolverError(f"torque law: the converged swing rotates the shoulder {np.rad2deg(er_viol):.2e} deg past "
+                          f"the external-rotation bound (allowed {np.rad2deg(s.er_atol):.3g} deg, limits.external_rotation_atol)")
     info = {"iterations": it, "qp_solves": n_qp, "final_step": step, "stop": stop, "history": np.array(history),
             "start_cost_effort": cost_e, "trust_radius": delta, "segments": int(segments),
-            "qp_iterations": qp_iters, "effort_x": xe}
+            "qp_iterations": qp_iters, "osqp_steps": n_osqp, "er_relaxed_steps": n_relaxed, "effort_x": xe,
+            "er_max": s.er_max, "er_violation": er_viol}
     return qp, x, f, info
 
 
