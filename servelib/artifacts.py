@@ -11,6 +11,7 @@ complete set. Nothing here recomputes physics.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -166,12 +167,33 @@ def write_law_recordings(data: dict, recordings, law: str, *, mode: str, table1_
     return out
 
 
-def recording_data(r, swing=None) -> "recording.ServeRecordingData":
+def anatomical_series(r) -> dict:
+    """The anatomical moments of one :class:`servelib.pipeline.ServeResult` over its swing
+    (:func:`servelib.anatomy.anatomical_moments`, the hip's prescribed acceleration included):
+    ``{name: (N,)}`` N m, the one-axis moments only (``shoulder_internal_rotation``, ...,
+    ``elbow_varus`` on a chain with an elbow)."""
+    from servelib import anatomy
+
+    a_root = None if getattr(r, "hip", None) is None else r.hip.a_root(r.t, float(r.t[-1]))
+    m = anatomy.anatomical_moments(r.model, r.body, r.q, r.qd, r.qdd, a_root)
+    out = {}
+    for f in dataclasses.fields(m):
+        v = getattr(m, f.name)
+        if v is not None and np.ndim(v) == 1:
+            out[f.name] = np.asarray(v)
+    return out
+
+
+def recording_data(r, swing=None, *, kind: str | None = None) -> "recording.ServeRecordingData":
     """What the recordings show of one :class:`servelib.pipeline.ServeResult`: its samples, torques,
-    ball flight (with its radius and bounce) and, when the pipeline ran it, the multiple-shooting
-    replay with its forward kinematics (``ServeResult.replay``). ``swing``: another law's samples
-    instead (a :class:`servelib.laws.compare.LawComparison`: ``t, q, torques, chain, v_head``), then
-    without the replay."""
+    anatomical moments (:func:`anatomical_series`), ball flight (with its radius and bounce) and,
+    when the pipeline ran it, the multiple-shooting replay with its forward kinematics
+    (``ServeResult.replay``), on the result's chain. ``swing``: another law's samples instead (a
+    :class:`servelib.laws.compare.LawComparison`: ``t, q, torques, chain, v_head``), then without the
+    replay and the moments. ``kind``: the serve type, when the recording names the serve otherwise
+    (a design)."""
+    from servelib.kinematics import DEFAULT_CHAIN
+
     f, g = r.launch.flight, (r.replay if swing is None else None)
     s = r if swing is None else swing
     ghost = {} if g is None else {"ghost_t": g.t, "ghost_q": g.q, "ghost_chain": forward_kinematics(r.model, g.q),
@@ -179,7 +201,9 @@ def recording_data(r, swing=None) -> "recording.ServeRecordingData":
     return recording.ServeRecordingData(
         t=s.t, q=s.q, tau=s.torques.tau, tau_in=s.torques.tau_in, tau_g=s.torques.tau_g, chain=s.chain,
         racket_velocity=s.v_head, ball_t=f.t, ball_r=f.r, server_position=r.model.server_position_C,
-        ball_v=f.v, ball_radius=f.ball_radius, bounce_time=f.bounce_time, bounce_point=f.bounce_point, **ghost)
+        ball_v=f.v, ball_radius=f.ball_radius, bounce_time=f.bounce_time, bounce_point=f.bounce_point,
+        model=None if r.model.name == DEFAULT_CHAIN else r.model, kind=kind,
+        moments=anatomical_series(r) if swing is None else None, **ghost)
 
 
 def recording_of(res: PipelineResult, provenance: dict | None = None) -> bytes:

@@ -85,7 +85,7 @@ import rerun.blueprint as rrb
 
 from servelib.errors import InputError, as_finite_array, check_range
 from servelib.figures.body import RacketFace
-from servelib.figures.style import MODES, SERVE_COLORS_RGB, SERVES
+from servelib.figures.style import MODES, SERVES
 from servelib.io import atomic_write_bytes
 from servelib.figures.body import joints_by_body
 from servelib.kinematics import BODIES, N_JOINTS, ChainModel, ChainState
@@ -145,7 +145,21 @@ _COURT_RGB = (135, 135, 135)
 _NET_RGB = (95, 110, 170)
 _BALL_RGB = (195, 125, 0)
 _STAND_IN_RGBA = (140, 140, 140, 110)
-_COLOUR_NAMES = {"flat": "red", "slice": "green", "kick": "blue"}  # of SERVE_COLORS_RGB
+#: The serves' colours in the recordings: Okabe & Ito's colour-blind-safe palette (Okabe, M. & Ito, K.
+#: 2008, "Color Universal Design": vermillion, bluish green, blue), the hues of the paper's red,
+#: green and blue; told apart under simulated deuteranopia and protanopia (Machado, Oliveira &
+#: Fernandes 2009; tests/test_recording.py) and each with a WCAG 2 contrast >= 3 on both themes.
+SERVE_RGB = {"flat": (213, 94, 0), "slice": (0, 158, 115), "kick": (0, 114, 178)}
+_COLOUR_NAMES = {"flat": "vermillion", "slice": "bluish green", "kick": "blue"}  # of SERVE_RGB
+#: A serve's name in a recording (an entity path part): the paper's types, or a design's own name.
+SERVE_NAME = r"[A-Za-z0-9_-]{1,64}"
+#: A head above the sternal notch and a nose toward the torso's anterior axis (+y of the torso frame,
+#: ISB thorax X): where the body faces. Drawing only, m: head radius, neck length, nose length and radius.
+HEAD = {"radius": 0.1, "neck": 0.09, "nose_length": 0.07, "nose_radius": 0.025}
+#: Where the speeds plot's legend sits (the racket's speed rises toward impact, at the right).
+SPEEDS_LEGEND = "LeftTop"
+#: Marker size of the gravity torque (drawn as points: total and inertial are lines), screen points.
+GRAVITY_MARKER = 1.5
 _GHOST_ALPHA = 70
 _STRINGS_ALPHA = 60
 
@@ -290,6 +304,13 @@ class ServeRecordingData:
         The chain ``q`` is of: its bodies, points and joint labels name the capsules and series
         (:func:`chain_layout`); ``None``: the paper's 12-joint chain. The arrays' joint axis is
         ``model.n_joints`` long and ``chain`` has one origin per body.
+    kind : str, optional
+        The serve type (``flat``, ``slice``, ``kick``) when the recording names the serve otherwise
+        (a design's own name): its colour; ``None``: the name is the type.
+    moments : dict, optional
+        Anatomical moments ``{name: (N,)}``, N m, the moment the proximal segment exerts on the
+        distal one, positive as the name says (:class:`servelib.anatomy.AnatomicalMoments`:
+        ``shoulder_internal_rotation``, ``elbow_varus``, ...): one series each.
     """
 
     t: np.ndarray
@@ -312,6 +333,8 @@ class ServeRecordingData:
     ghost_restarts: np.ndarray | None = None
     ghost_q_error: float | None = None
     model: ChainModel | None = None
+    kind: str | None = None
+    moments: dict | None = None
 
     @property
     def layout(self) -> ChainLayout:
@@ -358,6 +381,13 @@ class ServeRecordingData:
                                                                 float(bt[-1]), "s", lo_open=True))
             object.__setattr__(self, "bounce_point", _opt("bounce_point", self.bounce_point, (3,)))
         self._check_ghost(nj, nb)
+        if self.kind is not None and self.kind not in SERVES:
+            raise InputError(f"kind must be one of {SERVES}, got {self.kind!r}")
+        if self.moments is not None:
+            if not isinstance(self.moments, dict) or not all(isinstance(k, str) and _slug(k) == k for k in self.moments):
+                raise InputError("moments must be a dict {name: (N,) N m} with names of lower-case words joined by _")
+            object.__setattr__(self, "moments", {k: _ro(as_finite_array(f"moments[{k!r}]", v, (n,)))
+                                                 for k, v in self.moments.items()})
 
     def _check_ghost(self, nj: int = N_JOINTS, nb: int = len(BODIES)):
         parts = (self.ghost_t, self.ghost_q, self.ghost_chain, self.ghost_restarts)
@@ -556,10 +586,40 @@ def _log_body(rec, base: str, chain: ChainState, idx: list, rgba, radius_scale: 
             rec.send_columns(path, indexes=[rr.TimeColumn("time_to_impact", duration=_durations([hold]))],
                              columns=rr.Transform3D.columns(translation=tr[:1], mat3x3=R[:1]), **s)
     if face:
+        _log_head(rec, body_path(base, lay.bodies[0], lay.bodies), vec[lay.bodies[0]], rgba)
         rp = body_path(base, racket, lay.bodies)
         rec.log(f"{rp}/face", rr.LineStrips3D([ring], colors=[rgba[:3]], radii=FACE_RADIUS), static=True, **s)
         rec.log(f"{rp}/strings", rr.Mesh3D(vertex_positions=verts, triangle_indices=tris,
                                            albedo_factor=[*rgba[:3], _STRINGS_ALPHA]), static=True, **s)
+
+
+def head_geometry(torso_end) -> tuple:
+    """The head's centre and the nose's tip in the torso's frame, m: the head one neck length and
+    one radius beyond the torso's segment end (the sternal notch) along the segment, the nose from
+    the head's centre toward the torso's anterior axis (+y, made normal to the segment)."""
+    end = np.asarray(torso_end, float)
+    up = end / np.linalg.norm(end)
+    ant = np.array([0.0, 1.0, 0.0]) - up[1] * up
+    ant /= np.linalg.norm(ant)
+    centre = end + (HEAD["neck"] + HEAD["radius"]) * up
+    return centre, centre + (HEAD["radius"] + HEAD["nose_length"]) * ant
+
+
+def _log_head(rec, torso: str, torso_end, rgba) -> None:
+    """The head and nose (static, in the torso's frame: they turn with it): ``<torso>/head``."""
+    centre, tip = head_geometry(torso_end)
+    r = HEAD["radius"]
+    rec.log(f"{torso}/head", rr.Ellipsoids3D(centers=[centre], half_sizes=[[r, r, r]], colors=[rgba],
+                                             fill_mode="solid", labels=["head"], show_labels=False),
+            static=True, strict=True)
+    rec.log(f"{torso}/head/nose", rr.Capsules3D(**_capsules([_capsule(centre, tip, HEAD["nose_radius"])]),
+                                                colors=[rgba], labels=["facing"], show_labels=False,
+                                                fill_mode="solid"), static=True, strict=True)
+
+
+def _rgb(name: str, d: ServeRecordingData) -> tuple:
+    """The colour of serve ``name`` (:data:`SERVE_RGB` of its kind)."""
+    return SERVE_RGB[d.kind or name]
 
 
 def _stand_in(d: ServeRecordingData) -> list[dict]:
@@ -588,7 +648,7 @@ def _log_serve(rec, name: str, d: ServeRecordingData, face_half: RacketFace, lon
     """Log one serve; ``longest``: the longest swing duration in the file, s (the shorter swings
     hold their first pose from ``time_to_impact = -longest`` on)."""
     s = dict(strict=True)
-    rgb = SERVE_COLORS_RGB[name]
+    rgb = _rgb(name, d)
     n, T = d.t.size, d.T
     idx = _index(d.t, T, np.arange(n))
     ones = np.ones(n, dtype=int)
@@ -659,6 +719,15 @@ def _log_serve(rec, name: str, d: ServeRecordingData, face_half: RacketFace, lon
                                                      labels=[f"{name}: bounce, {d.bounce_time:.3f} s after impact"],
                                                      show_labels=True), **s)
     rec.reset_time()
+    _log_series(rec, name, d, idx, rgb)
+
+
+def _log_series(rec, name: str, d: ServeRecordingData, idx: list, rgb) -> None:
+    """The plots' series of one serve: speeds, angles, torques (total and inertial as lines, gravity
+    as points), anatomical moments; every name says the joint's symbol and anatomical name."""
+    s = dict(strict=True)
+    n, T, m = d.t.size, d.T, d.ball_t.size
+    lay = d.layout
     speed = np.linalg.norm(d.racket_velocity, axis=1)
     rec.log(f"speeds/racket_head/{name}", rr.SeriesLines(colors=rgb, widths=2.5,
                                                          names=f"{name} racket head (m/s)"), static=True, **s)
@@ -670,19 +739,24 @@ def _log_serve(rec, name: str, d: ServeRecordingData, face_half: RacketFace, lon
                          columns=rr.Scalars.columns(scalars=np.linalg.norm(d.ball_v, axis=1)), **s)
     deg = np.rad2deg(d.q)
     parts = {"total": d.tau, "inertial": d.tau_in, "gravity": d.tau_g}
-    paper = lay.name == "paper12"
     for j, key in enumerate(lay.keys, 1):
         path = f"angles/{key}/{name}"
-        title = f"theta{j}" if paper else lay.labels[j - 1]
+        title = f"{lay.symbols[j - 1]} {lay.labels[j - 1]}"
         rec.log(path, rr.SeriesLines(colors=rgb, names=f"{name} {title} (deg)", widths=2.0), static=True, **s)
         rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=deg[:, j - 1]), **s)
         for part in TORQUE_PARTS:
             f, w = _PART_STYLE[part]
             path = f"torques/{key}/{name}/{part}"
-            torque = f"tau{j}" if paper else f"torque, {lay.labels[j - 1]}"
-            rec.log(path, rr.SeriesLines(colors=_mix(rgb, f), widths=w, names=f"{name} {part} {torque} (N m)"),
-                    static=True, **s)
+            label = f"{name} {part} torque {title} (N m)"
+            style = (rr.SeriesPoints(colors=_mix(rgb, f), markers="circle", marker_sizes=GRAVITY_MARKER, names=label)
+                     if part == "gravity" else rr.SeriesLines(colors=_mix(rgb, f), widths=w, names=label))
+            rec.log(path, style, static=True, **s)
             rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=parts[part][:, j - 1]), **s)
+    for moment, v in (d.moments or {}).items():
+        path = f"moments/{moment}/{name}"
+        rec.log(path, rr.SeriesLines(colors=rgb, widths=2.0, names=f"{name} {moment.replace('_', ' ')} (N m)"),
+                static=True, **s)
+        rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=v), **s)
 
 
 def _markdown_params(params: dict) -> str:
@@ -744,6 +818,7 @@ def how_to_read(serves: list[str], data: dict) -> str:
         r = data[ghost[0]].ghost_restarts
         seg = float(np.median(np.diff(r))) if r.size > 1 else None
     lay = data[serves[0]].layout
+    moments = list(dict.fromkeys(m for s in serves for m in (data[s].moments or {})))
     if lay.name == "paper12":
         bodies = ("- The body: five capsules (torso, clavicle, arm, hand, racket; the rigid bodies of Sec. 5), each an "
                   "entity under its parent with its own transform (expand `world/<serve>/body` in the blueprint panel).")
@@ -756,7 +831,7 @@ def how_to_read(serves: list[str], data: dict) -> str:
         axes = f"- `joint_axes`: the {lay.n_joints} joint axes as arrows (hide them with the eye icon)."
     lines = [
         "# How to read this recording", "",
-        f"Serves: {', '.join(f'{k} ({_COLOUR_NAMES[k]})' for k in serves)}. Court frame of the paper (Sec. 2-3): "
+        f"Serves: {', '.join(f'{k} ({_COLOUR_NAMES[data[k].kind or k]})' for k in serves)}. Court frame of the paper (Sec. 2-3): "
         "x toward the server's dominant side, y toward the net, z up; metres.", "",
         "## Time",
         "- **time_to_impact** (the timeline shown): t - T, negative before impact, so the serves line up at "
@@ -772,6 +847,8 @@ def how_to_read(serves: list[str], data: dict) -> str:
          "are drawn from the hip down to the ground below it." if any(_hip_moves(x) for x in data.values()) else
          "- **Pelvis and legs (grey) are a stand-in, not modelled**: the chain starts at the hip, which stays "
          "fixed; they are drawn from the hip down to the ground below it so the body stands on the court."),
+        "- The head and its nose (a drawn cue, not modelled) turn with the torso: the nose points the way "
+        "the chest faces.",
         "- The racket: shaft, face outline and translucent string bed; arrows: the face normal n (Eq. 9) and "
         "the head velocity v (Eq. 11). The thin line is the head's path.",
         "- The ball is drawn at its size; at contact one radius in front of the strings (the model puts the "
@@ -788,10 +865,13 @@ def how_to_read(serves: list[str], data: dict) -> str:
             if seg is not None else "- **Ghost**: the forward-dynamics replay of the swing.")
     lines += [
         "", "## Plots (right / below)",
-        "- One tab per joint (anatomical name), angle (deg) above torque (N m). Torques: **total thick, in "
-        "the serve's colour; inertial medium, greyer; gravity thin, greyest** (Sec. 5.3), each named in "
-        "the legend.",
-        "- Speeds: racket head |v_head| over the swing, ball |v| after impact, m/s.",
+        "- One tab per joint (anatomical name), angle (deg) above torque (N m). Torques: **total a thick "
+        "line in the serve's colour; inertial a thin line, greyer; gravity dots, greyest** (Sec. 5.3), each "
+        "named in the legend.",
+        "- Speeds: racket head |v_head| over the swing, ball |v| after impact, m/s." + (
+            " Beside them, one tab per anatomical moment (N m, the moment the proximal segment exerts on the "
+            "distal one, positive as named: " + ", ".join(m.replace("_", " ") for m in moments) + ")."
+            if moments else ""),
         "- Tabs: Table 1 (impact postures), the model parameters, provenance (inputs digest, versions).",
     ]
     return "\n".join(lines) + "\n"
@@ -847,7 +927,7 @@ def _joint_tab(j: int, legend: bool = True, layout: ChainLayout | None = None) -
     sym, key = lay.symbols[j - 1], lay.keys[j - 1]
     return rrb.Vertical(
         rrb.TimeSeriesView(origin=f"angles/{key}", name=f"{sym} angle (deg)"),
-        rrb.TimeSeriesView(origin=f"torques/{key}", name=f"{sym} torque (N m): total thick, inertial, gravity thin",
+        rrb.TimeSeriesView(origin=f"torques/{key}", name=f"{sym} torque (N m): total thick, inertial thin, gravity dots",
                            plot_legend=rrb.PlotLegend(visible=legend)),
         row_shares=[2, 3], name=joint_tab_name(j, lay))
 
@@ -860,7 +940,16 @@ def _info_tabs() -> rrb.Tabs:
                     active_tab=1, name="documents")
 
 
-def build_blueprint(serves: list[str], centers: dict, bounce=None, layout: ChainLayout | None = None) -> rrb.Blueprint:
+def _plots_tabs(moments=()) -> rrb.Tabs:
+    """The speeds plot (its legend where the curves are not) and one plot per anatomical moment."""
+    speeds = rrb.TimeSeriesView(origin="speeds", name="speeds (m/s): racket head, ball",
+                                plot_legend=rrb.PlotLegend(corner=getattr(rrb.Corner2D, SPEEDS_LEGEND)))
+    views = [rrb.TimeSeriesView(origin=f"moments/{m}", name=f"{m.replace('_', ' ')} moment (N m)") for m in moments]
+    return rrb.Tabs(speeds, *views, active_tab=0, name="speeds and anatomical moments")
+
+
+def build_blueprint(serves: list[str], centers: dict, bounce=None, layout: ChainLayout | None = None,
+                    moments=()) -> rrb.Blueprint:
     """The default layout saved in every recording (made to read at 1920x1080).
 
     One serve: its 3-D view on the left (court frame, the court in it); on the right the joint tabs
@@ -873,7 +962,7 @@ def build_blueprint(serves: list[str], centers: dict, bounce=None, layout: Chain
     (``bounce``, s after impact, or 50 ms): Rerun 0.41's blueprint has no time-cursor position.
     ``layout``: the chain's names and joint groups (:func:`chain_layout`; default the paper's, whose
     groups are the arm joints and the others; another chain's are its proximal and distal bodies'
-    joints).
+    joints). ``moments``: the anatomical moments' names, one plot each in the speeds' tab group.
     """
     lay = layout or chain_layout()
     if len(serves) == 1:  # the same layout for every single-serve file (they share an application id)
@@ -886,7 +975,7 @@ def build_blueprint(serves: list[str], centers: dict, bounce=None, layout: Chain
     (g1, j1, a1), (g2, j2, _) = lay.groups
     arm = rrb.Tabs(*[_joint_tab(j, legend, lay) for j in j1], active_tab=j1.index(a1), name=g1)
     others = rrb.Tabs(*[_joint_tab(j, legend, lay) for j in j2], name=g2)
-    speeds = rrb.TimeSeriesView(origin="speeds", name="speeds (m/s): racket head, ball")
+    speeds = _plots_tabs(moments)
     if len(views) == 1:
         root = rrb.Horizontal(
             views[0],
@@ -957,9 +1046,10 @@ def recording_bytes(name: str, serves: dict, mode: str, static_args: tuple, face
     try:
         with _strict():
             mem = rec.memory_recording()
+            moments = list(dict.fromkeys(m for d in serves.values() for m in (d.moments or {})))
             rec.send_blueprint(build_blueprint(list(serves), {k: swing_center(v) for k, v in serves.items()},
-                                               max(bounces) if bounces else None, _layout_of(serves)),
-                               make_active=False, make_default=True)
+                                               max(bounces) if bounces else None, _layout_of(serves), moments),
+                               make_active=True, make_default=True)
             rec.send_recording_name(f"servelib {name} ({mode} mode)")
             _log_static(rec, list(serves), mode, *static_args, court, serves)
             longest = max(d.T for d in serves.values())
@@ -1016,11 +1106,15 @@ def _check_inputs(serves, mode, table1_md, params, provenance, court):
     court and the racket face."""
     if mode not in MODES:
         raise InputError(f"mode must be one of {MODES}, got {mode!r}")
-    if not serves or not set(serves) <= set(SERVES):
-        raise InputError(f"serves must be a non-empty dict with keys among {SERVES}, got {list(serves)}")
+    if not serves or not isinstance(serves, dict):
+        raise InputError(f"serves must be a non-empty dict {{name: ServeRecordingData}}, got {serves!r}")
     bad = [k for k, v in serves.items() if not isinstance(v, ServeRecordingData)]
     if bad:
         raise InputError(f"serves[{bad[0]!r}] must be a ServeRecordingData")
+    for k, v in serves.items():
+        if not (isinstance(k, str) and re.fullmatch(SERVE_NAME, k)) or (v.kind is None and k not in SERVES):
+            raise InputError(f"serves: a name must be one of {SERVES} or, with the serve's kind= given, match "
+                             f"{SERVE_NAME} (letters, digits, _ and -, at most 64), got {k!r}")
     _layout_of(serves)
     if not isinstance(table1_md, str) or not isinstance(params, dict) or not isinstance(provenance, dict):
         raise InputError("table1_md must be a str, params and provenance dicts; got "
@@ -1030,7 +1124,8 @@ def _check_inputs(serves, mode, table1_md, params, provenance, court):
 
         court = CourtParams.from_data()
     face_half = RacketFace.from_data()
-    return {s: serves[s] for s in SERVES if s in serves}, court, face_half
+    ordered = {s: serves[s] for s in SERVES if s in serves}
+    return {**ordered, **{k: v for k, v in serves.items() if k not in ordered}}, court, face_half
 
 
 def write_recordings(serves: dict, out_dir, *, mode: str, table1_md: str, params: dict,

@@ -781,6 +781,64 @@ def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("pn
     return written
 
 
+def _cell(v) -> str:
+    """A value of the design's tables: numbers at 4 significant digits, vectors in brackets."""
+    if v is None:
+        return "-"
+    if isinstance(v, bool) or isinstance(v, str):
+        return str(v).replace("|", "/")
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "(" + ", ".join(_cell(x) for x in np.asarray(v, dtype=float).ravel().tolist()) + ")"
+    return f"{float(v):.4g}"
+
+
+def design_tables_markdown(d: Design) -> str:
+    """The design's tables as Markdown (the recording's "Table 1" tab): the request, the result
+    (swing duration, speeds, bounce, net clearance) and the impact posture (each joint's angle,
+    deg, with its range of motion)."""
+    r, req = d.result, d.request
+    f = r.launch.flight
+    rq = req.as_dict()
+    rows = ["# The design " + req.name, "", "## Request (SI units, fixed court frame)", "", "| input | value |",
+            "|---|---|"]
+    rows += [f"| {k} | {_cell(v)} |" for k, v in rq.items() if k != "player"]
+    rows += [f"| player {k} | {_cell(v)} |" for k, v in rq["player"].items()]
+    clearance = r.launch.judgement.net_clearance
+    bounce = to_paper_frame(f.bounce_point[:2], req.player)
+    rows += ["", "## Result", "", "| quantity | value | unit |", "|---|---|---|",
+             f"| swing duration T | {_cell(r.t[-1])} | s |",
+             f"| racket-head speed at impact | {_cell(np.linalg.norm(r.v_head[-1]))} | m/s |",
+             f"| ball launch speed | {_cell(np.linalg.norm(r.launch.launch_velocity))} | m/s |",
+             f"| bounce point (x, y), fixed court frame | {_cell(bounce)} | m |",
+             f"| time from impact to bounce | {_cell(f.bounce_time)} | s |",
+             f"| net clearance | {_cell(clearance)} | m |"]
+    p = ik.IKParams.for_model(r.model)
+    rows += ["", "## Impact posture", "", "| joint | angle at impact (deg) | range of motion (deg) |", "|---|---|---|"]
+    rows += [f"| q{j} {label} | {_cell(np.rad2deg(r.q[-1, j - 1]))} | {_cell(np.rad2deg(p.lower[j - 1]))} to "
+             f"{_cell(np.rad2deg(p.upper[j - 1]))} |" for j, label in enumerate(r.model.labels, 1)]
+    return "\n".join(rows) + "\n"
+
+
+def write_design_recording(d: Design, path, *, provenance: dict) -> Path:
+    """``serve.rrd`` of the design: the serve under its own name (coloured by its kind), with the
+    ball's speed and bounce, the anatomical moments, the design's tables, the model parameters
+    (every assumed or literature input, and the player) and the provenance."""
+    from servelib import artifacts, ledger
+    from servelib import recording as rec
+    from servelib.figures.body import RacketFace
+    from servelib.io import atomic_write_bytes
+
+    name = re.sub(r"[^A-Za-z0-9_-]", "_", d.request.name)
+    data = artifacts.recording_data(d.result, kind=d.request.kind)
+    params = {f"{stem}.{e.key}": e for stem, e in ledger.assumption_entries()}
+    params.update({f"player.{k}": v for k, v in d.request.player.as_dict().items()})
+    blob = rec.recording_bytes(name, {name: data}, "physics", (design_tables_markdown(d), params, provenance),
+                               RacketFace.from_data(), CourtParams.from_data())
+    out = atomic_write_bytes(Path(path), blob)
+    rec.verify_rrd(out)
+    return Path(out)
+
+
 def write_design(d: Design, out, *, figures: bool = True, recording: bool = True, provenance: dict,
                  formats: tuple = ("png",)) -> list:
     """Write ``results.json``, the figures (``figures/``, in ``formats``) and ``serve.rrd`` of ``d``
@@ -796,20 +854,7 @@ def write_design(d: Design, out, *, figures: bool = True, recording: bool = True
     if figures:
         written += write_figures(d, out / "figures", provenance=provenance, formats=formats)
     if recording:
-        from servelib import recording as rec
-        from servelib.figures.body import RacketFace
-
-        data = rec.ServeRecordingData(t=r.t, q=r.q, tau=r.torques.tau, tau_in=r.torques.tau_in,
-                                      tau_g=r.torques.tau_g, chain=r.chain, racket_velocity=r.v_head,
-                                      ball_t=r.launch.flight.t, ball_r=r.launch.flight.r,
-                                      server_position=r.model.server_position_C,
-                                      model=None if r.model.name == DEFAULT_CHAIN else r.model)
-        summary = "\n".join(f"- {key}: {val}" for key, val in d.request.as_dict().items())
-        blob = rec.recording_bytes(d.request.name, {k: data}, "physics", (summary, {}, provenance),
-                                   RacketFace.from_data(), CourtParams.from_data())
-        path = atomic_write_bytes(out / "serve.rrd", blob)
-        rec.verify_rrd(path)
-        written.append(path)
+        written.append(write_design_recording(d, out / "serve.rrd", provenance=provenance))
     return [Path(p) for p in written]
 
 

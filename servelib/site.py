@@ -42,6 +42,7 @@ import struct
 import subprocess
 import sys
 import time
+import urllib.parse
 import urllib.request
 import zlib
 from importlib import metadata
@@ -183,6 +184,36 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _end_group(proc: subprocess.Popen, grace: float = 10.0) -> None:
+    """End ``proc`` and every process of its group (it was started with ``start_new_session``)."""
+    import signal
+
+    for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, grace)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(wait)
+        except subprocess.TimeoutExpired:
+            continue
+        deadline = time.monotonic() + wait  # the leader is gone: wait for the rest of its group
+        while time.monotonic() < deadline and _group_alive(proc.pid):
+            time.sleep(0.05)
+        if not _group_alive(proc.pid):
+            break
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def fetch_web_viewer(dest: Path, timeout: float = 60.0) -> Path:
     """Copy the web viewer of the installed rerun-sdk into ``dest`` (kept there per version).
 
@@ -197,8 +228,9 @@ def fetch_web_viewer(dest: Path, timeout: float = 60.0) -> Path:
     env = {**os.environ, "BROWSER": "true"}
     cmd = [sys.executable, "-m", "rerun", "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web),
            "--port", str(grpc)]
+    # `python -m rerun` runs the rerun binary as its child: the whole process group is ended below
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            stdin=subprocess.DEVNULL)
+                            stdin=subprocess.DEVNULL, start_new_session=True)
     tmp = dest.with_name(dest.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
@@ -216,13 +248,10 @@ def fetch_web_viewer(dest: Path, timeout: float = 60.0) -> Path:
                                          f"on 127.0.0.1:{web} within {timeout:.0f} s") from None
                     time.sleep(0.2)
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        _end_group(proc)
     index = (tmp / "index.html").read_text(encoding="utf-8")
     index = re.sub(r'\s*<link rel="preconnect"[^>]*>', "", index)
+    index = re.sub(r'\s*<link[^>]*rel="apple-touch-icon"[^>]*>', "", index)  # no such file is served
     index = re.sub(r'\s*<link\s+href="https://fonts\.googleapis\.com[^>]*>', "", index, flags=re.S)
     index = re.sub(r'if \(window\.location\.hostname == "app\.rerun\.io"\) \{.*?\n\s*\}\n', "", index, flags=re.S)
     index = index.replace('<script src="re_viewer.js"></script>', _OFFLINE_GUARD + '<script src="re_viewer.js"></script>')
@@ -284,6 +313,172 @@ def _provenance_table(prov: dict) -> str:
     return "\n".join(lines)
 
 
+#: One caption per figure label (the figures page); a label not listed is captioned by its name.
+FIGURE_CAPTIONS = {
+    "BodyFigure1": "The paper's Figure 1: the 12-joint chain of Sec. 2 (torso, clavicle, arm, hand, racket) "
+                   "with its joint axes θ1–θ12.",
+    "flatServe3D": "Kinogram of the flat serve: the chain at evenly spaced moments of the swing up to impact, "
+                   "with the racket-head path (body frame of Sec. 2, m).",
+    "sliceServe3D": "Kinogram of the slice serve: the chain at evenly spaced moments of the swing up to impact, "
+                    "with the racket-head path (body frame of Sec. 2, m).",
+    "kickServe3D": "Kinogram of the kick serve: the chain at evenly spaced moments of the swing up to impact, "
+                   "with the racket-head path (body frame of Sec. 2, m).",
+    "Angle7To10": "Joint angles θ7–θ10 (distal-arm flexion and twist, wrist flexion and radial/ulnar deviation, "
+                  "deg) against the normalised time s = t/T of the three serves (Sec. 4).",
+    "torque7": "Generalised torque at θ7 (distal-arm flexion, N m) against s = t/T: total, inertial and "
+               "gravitational parts (Sec. 5.2–5.3).",
+    "torque8": "Generalised torque at θ8 (distal-arm twist, N m) against s = t/T: total, inertial and "
+               "gravitational parts (Sec. 5.2–5.3).",
+    "torque9": "Generalised torque at θ9 (wrist flexion, N m) against s = t/T: total, inertial and "
+               "gravitational parts (Sec. 5.2–5.3).",
+    "torque10": "Generalised torque at θ10 (wrist radial/ulnar deviation, N m) against s = t/T: total, "
+                "inertial and gravitational parts (Sec. 5.2–5.3).",
+    "TSweep": "The KKT solve of Sec. 4.3 against the swing duration T: residual, objective and effort (ours, "
+              "not in the paper).",
+    "ballFlight": "The serves' ball flights from impact to the bounce, paper and physics modes, with the court "
+                  "and the net (ours).",
+    "impactPostures": "The impact postures of the three serves, the chain at t = T (Table 1; ours).",
+    "lawComparison": "The four trajectory laws side by side (ours): shoulder internal-rotation moment at maximal "
+                     "external rotation against Elliott et al. 2003, peak trunk torque, and the largest joint "
+                     "speed against Fleisig et al. 2003; each law named with its plausibility verdict.",
+    "kinematicSequence": "The kinematic sequence (ours): each segment's angular speed against the time to "
+                         "impact, one panel per law and serve, the peaks marked.",
+}
+
+
+def _inline(md: str) -> str:
+    """One table cell of Markdown as HTML: escaped text, ``code`` and *emphasis*."""
+    out = []
+    for k, part in enumerate(re.split(r"(`[^`]*`)", md)):
+        if k % 2:
+            out.append(f"<code>{html.escape(part[1:-1])}</code>")
+        else:
+            out.append(re.sub(r"(?<![\w*])\*([^*]+)\*(?![\w*])", r"<em>\1</em>", html.escape(part)))
+    return "".join(out)
+
+
+def _cells(line: str) -> list[str]:
+    """The cells of one Markdown table row (``\|`` is a literal bar)."""
+    body = line.strip()
+    body = body[1:] if body.startswith("|") else body
+    body = body[:-1] if body.endswith("|") and not body.endswith("\\|") else body
+    return [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", body)]
+
+
+def _tables(md: str):
+    """``md`` as blocks: ``("text", lines)`` and ``("table", header, rows)``."""
+    blocks, lines = [], md.splitlines()
+    i = 0
+    while i < len(lines):
+        if lines[i].startswith("|") and i + 1 < len(lines) and re.fullmatch(r"\|?(\s*:?-+:?\s*\|)+\s*:?-*:?\s*", lines[i + 1]):
+            header, rows = _cells(lines[i]), []
+            i += 2
+            while i < len(lines) and lines[i].startswith("|"):
+                rows.append(_cells(lines[i]))
+                i += 1
+            blocks.append(("table", header, rows))
+        else:
+            if blocks and blocks[-1][0] == "text":
+                blocks[-1][1].append(lines[i])
+            else:
+                blocks.append(("text", [lines[i]]))
+            i += 1
+    return blocks
+
+
+def status_class(status: str) -> str:
+    """CSS class of a claim status (``"holds by construction"`` -> ``status-holds-by-construction``)."""
+    slug = re.sub(r"[^0-9a-z]+", "-", status.split(" (")[0].lower()).strip("-")
+    known = {"-".join(re.sub(r"[^0-9a-z]+", " ", st.lower()).split()) for st in ledger.STATUSES}
+    return f"status status-{slug}" if slug in known else f"status status-other status-{slug}"
+
+
+def _pill(status: str) -> str:
+    return f'<span class="{status_class(status)}">{html.escape(status.split(" (")[0])}</span>'
+
+
+def _claim_row(head: list[str], cells: list[str]) -> str:
+    row = dict(zip(head, cells))
+    laws = [(h, row[h]) for h in head if h.startswith("under law")]
+    summary = (f"<summary><code>{html.escape(row['id'].strip('`'))}</code> {_pill(row['status'])} "
+               f"<span class=\"where\">{_inline(row.get('where', ''))}</span></summary>")
+    items = [("published", row.get("published", "")), ("regenerated", row.get("regenerated", "")),
+             ("threshold", row.get("threshold", "")), ("status", row["status"])]
+    dl = "".join(f"<dt>{k}</dt><dd>{_inline(v)}</dd>" for k, v in items)
+    if laws:
+        pills = "".join(f"<span>{html.escape(h[len('under law '):].split(' (')[0])}: {_pill(v)}</span>"
+                        for h, v in laws)
+        dl += f'<dt>under each law</dt><dd class="law-statuses">{pills}</dd>'
+    dl += f"<dt>reason</dt><dd>{_inline(row.get('reason', ''))}</dd>"
+    return f'<details class="claim">{summary}<dl>{dl}</dl></details>'
+
+
+def _input_row(head: list[str], cells: list[str]) -> str:
+    row = dict(zip(head, cells))
+    origin = row.get("origin", "")
+    unit = "" if row.get("unit", "-") in ("-", "", "1") else " " + row["unit"]  # "1": dimensionless
+    summary = (f"<summary>{_inline(row.get('key', ''))} = {_inline(row.get('value', ''))}{html.escape(unit)} "
+               f'<span class="status status-other origin-{html.escape(origin)}">{html.escape(origin)}</span> '
+               f"<span class=\"where\">data/{html.escape(row.get('file', ''))}.toml</span></summary>")
+    return f'<details class="claim">{summary}<dl><dt>source</dt><dd>{_inline(row.get("source", ""))}</dd></dl></details>'
+
+
+def _legend(rows: list[list[str]], head: list[str]) -> str:
+    k = head.index("status")
+    counts = {}
+    for r in rows:
+        st = r[k].split(" (")[0]
+        counts[st] = counts.get(st, 0) + 1
+    items = "".join(f"<li>{_pill(st)} {n}</li>" for st, n in sorted(counts.items(), key=lambda x: -x[1]))
+    return f'<ul class="ledger-legend">{items}</ul>'
+
+
+def ledger_page(claims_md: str, mode: str) -> str:
+    """The claims ledger (``claims.md`` of a set) as a page a person reads: the text as written,
+    each table row folded into one line (the claim's id, its status in colour and words, where the
+    paper states it; opened: published, regenerated, threshold, the status under each trajectory
+    law and the reason), each assumed or literature input the same way."""
+    out = []
+    for block in _tables(claims_md):
+        if block[0] == "text":
+            text = "\n".join(block[1])
+            out.append(re.sub(r"(?m)\A# (.*)$", rf"# \1, {mode} mode", text, count=1) if not out else text)
+            continue
+        _, head, rows = block
+        if head and head[0] == "id" and "status" in head:
+            out.append(_legend(rows, head))
+            out.append('<div class="ledger">' + "".join(_claim_row(head, r) for r in rows if len(r) == len(head))
+                       + "</div>")
+        elif head and head[:2] == ["file", "key"]:
+            out.append('<div class="ledger">' + "".join(_input_row(head, r) for r in rows if len(r) == len(head))
+                       + "</div>")
+        else:
+            out.append("\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+                                 + ["| " + " | ".join(r) + " |" for r in rows]))
+        out.append("")
+    return "\n".join(out).rstrip() + "\n"
+
+
+def _provenance_details(meta: dict, entry: dict) -> str:
+    """A figure's provenance, folded: mode, inputs digest, PNG digest and size, and the JSON the PNG
+    carries (``Description``)."""
+    rows = [("mode", meta.get("servelib:mode", "not stamped")),
+            ("inputs_sha256", meta.get("servelib:inputs", "not stamped")),
+            ("PNG sha256", entry.get("sha256", "not in the manifest")),
+            ("PNG size", f"{entry['size']} bytes" if "size" in entry else "n/a")]
+    table = "".join(f"<tr><th>{html.escape(k)}</th><td><code>{html.escape(str(v))}</code></td></tr>" for k, v in rows)
+    desc = meta.get("Description")
+    pre = ""
+    if desc:
+        try:
+            desc = json.dumps(json.loads(desc), indent=1)
+        except ValueError:
+            pass
+        pre = f"<p>Stamped in the PNG (<code>Description</code>):</p><pre>{html.escape(desc.strip())}</pre>"
+    return (f'<details class="provenance"><summary>provenance</summary><table class="docutils">{table}</table>'
+            f"{pre}</details>")
+
+
 def _figures_page(mode: str, art: Path, src: Path) -> str:
     results = resultset.load_results(art)
     manifest = json.loads((art / "MANIFEST.json").read_text(encoding="utf-8"))
@@ -291,51 +486,63 @@ def _figures_page(mode: str, art: Path, src: Path) -> str:
     fig_dst.mkdir(parents=True, exist_ok=True)
     head = "paper mode" if mode == "paper" else "physics mode"
     out = [f"# Figures, {head}", "",
-           f"Every figure `servelib reproduce --mode {mode}` wrote, as PNG with its vector PDF. The mode and the "
-           "inputs digest are read from each PNG's own metadata; the package versions are those of the run "
-           "(the set's `ENVIRONMENT.json`); size and SHA-256 from the set's `MANIFEST.json`.", "",
-           "## The run", "", _provenance_table(results["provenance"]), ""]
+           f"Every figure `servelib reproduce --mode {mode}` wrote, as PNG with its vector PDF, each with a "
+           "caption and, folded under it, its provenance: the mode and the inputs digest read from the PNG's own "
+           "metadata, size and SHA-256 from the set's `MANIFEST.json`. The package versions are those of the "
+           "run (the set's `ENVIRONMENT.json`), below.", "",
+           "<details><summary>The run that made these figures</summary>", "", _provenance_table(results["provenance"]),
+           "", "</details>", ""]
     for png in sorted((art / "figures").glob("*.png")):
         pdf = png.with_suffix(".pdf")
         _copy_if_changed(png, fig_dst / png.name)
         meta = png_text(png)
         entry = manifest.get("files", {}).get(f"figures/{png.name}", {})
-        out += [f"## {png.stem}", "", f"![{png.stem} ({mode} mode)](figures/{mode}/{png.name})", ""]
+        caption = FIGURE_CAPTIONS.get(png.stem, f"Figure {png.stem}.")
+        out += [f"## {png.stem}", "", f"```{{figure}} figures/{mode}/{png.name}", f":alt: {png.stem} ({mode} mode)",
+                f":name: fig-{mode}-{png.stem}", "", caption, "```", ""]
         if pdf.is_file():
             _copy_if_changed(pdf, fig_dst / pdf.name)
             out += [f"[{pdf.name} (vector)](figures/{mode}/{pdf.name})", ""]
-        out += ["| provenance | value |", "|---|---|",
-                f"| mode | `{meta.get('servelib:mode', 'not stamped')}` |",
-                f"| inputs_sha256 | `{meta.get('servelib:inputs', 'not stamped')}` |",
-                f"| PNG sha256 | `{entry.get('sha256', 'not in the manifest')}` |",
-                f"| PNG size | {entry.get('size', 'n/a')} bytes |", ""]
-        desc = meta.get("Description")
-        if desc:
-            try:
-                desc = json.dumps(json.loads(desc), indent=1)
-            except ValueError:
-                pass
-            out += ["Provenance stamped in the PNG (`Description`):", "", "```text", desc.strip(), "```", ""]
+        out += [_provenance_details(meta, entry), ""]
     return "\n".join(out)
 
 
+#: Where the viewer puts its time cursor when a recording opens: impact (``time_to_impact`` = 0, the
+#: timeline of the recordings' layout), as a fragment of the recording's URL.
+VIEWER_WHEN = "time_to_impact@0s"
+VIEWER_QUERY = "renderer=webgl&hide_welcome_screen&notebook=0&persist=0"
+
+
+def viewer_url(rrd_url: str, depth: str = "../") -> str:
+    """The web viewer's address (relative to a page ``depth`` below the site root) for ``rrd_url``
+    (absolute, or relative to the viewer's ``index.html``), opened at :data:`VIEWER_WHEN` in the
+    layout stored in the file (WebGL: headless browsers and machines without WebGPU draw it too)."""
+    return f"{depth}{VIEWER_DIR}/index.html?{VIEWER_QUERY}&url=" + urllib.parse.quote(
+        f"{rrd_url}#when={VIEWER_WHEN}", safe="")
+
+
 def _recording_page(rel: str, title: str) -> str:
+    """A page holding one recording in the web viewer, as wide as the window (the sidebar goes on
+    these pages) and as tall as the window less the title."""
     url = f"../recordings/{rel}"  # pages live in recordings-pages/, the files in recordings/
-    depth = "../"
     return f"""# {title}
 
-The Rerun recording `{rel}` of this build, in the Rerun web viewer ({html.escape(_viewer_version())}, served
-with this site). Drag to orbit, scroll to zoom, press play in the time panel. Download:
-<a href="{url}" download>{html.escape(rel)}</a> (open it with `rerun {html.escape(Path(rel).name)}`, viewer 0.41 or newer).
+<p class="viewer-note">The Rerun recording <code>{html.escape(rel)}</code> of this build in the Rerun web viewer
+({html.escape(_viewer_version())}, served with this site), in the layout stored in the file, the time cursor at
+impact. Drag to orbit, scroll to zoom, press play in the time panel.
+<a class="viewer-full" href="{html.escape(viewer_url("../../recordings/" + rel))}">Open in a window of its own</a> ·
+download <a href="{url}" download>{html.escape(rel)}</a> (open it with <code>rerun {html.escape(Path(rel).name)}</code>,
+viewer 0.41 or newer) · <a href="../index.html">back to the contents</a></p>
 
-<iframe class="rerun-viewer" data-rrd="{url}" title="Rerun viewer: {html.escape(rel)}"
-  style="width:100%;height:720px;border:1px solid #ccc" src="about:blank"></iframe>
+<iframe class="rerun-viewer" data-rrd="{url}" title="Rerun viewer: {html.escape(rel)}" allowfullscreen
+  src="about:blank"></iframe>
 <script>
   (function () {{
     const frame = document.currentScript.previousElementSibling;
-    const rrd = new URL(frame.dataset.rrd, location.href).href;
-    frame.src = "{depth}{VIEWER_DIR}/index.html?renderer=webgl&hide_welcome_screen&notebook=0&persist=0&url="
-      + encodeURIComponent(rrd);
+    const rrd = new URL(frame.dataset.rrd, location.href).href + "#when={VIEWER_WHEN}";
+    const src = "../{VIEWER_DIR}/index.html?{VIEWER_QUERY}&url=" + encodeURIComponent(rrd);
+    document.querySelector("a.viewer-full").href = src;
+    frame.src = src;
   }})();
 </script>
 """
@@ -362,6 +569,85 @@ def _write_if_changed(path: Path, text: str) -> None:
     path.write_text(text, encoding="utf-8")
 
 
+#: MathJax 2 as Sphinx loads it, relative to ``_static/`` (:func:`bundle_mathjax` puts it there).
+MATHJAX_PATH = "mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full"
+#: The MathJax files a page can ask for (the SVG output, the accessibility extensions and the
+#: translations other than English are never loaded by the configuration of :data:`CONF`).
+_MATHJAX_SKIP = ("jax/output/SVG", "extensions/a11y", "localization")
+
+
+def bundle_mathjax(dest: Path) -> Path:
+    """Copy MathJax 2 from the installed PyPI package ``jupyter-server-mathjax`` (its ``static/``
+    folder: MathJax.js, the TeX input, the HTML-CSS output with the STIX web fonts) into ``dest``.
+    Raises :class:`InputError` when the package (the docs extra) is missing."""
+    try:
+        import jupyter_server_mathjax
+    except ImportError as exc:
+        raise InputError("the site renders formulas with MathJax from the package jupyter-server-mathjax "
+                         "(the docs extra): pip install -e '.[docs]'") from exc
+    static = Path(jupyter_server_mathjax.__file__).parent / "static"
+    dest = Path(dest)
+    for f in sorted(static.rglob("*")):
+        rel = f.relative_to(static).as_posix()
+        keep = not rel.startswith(_MATHJAX_SKIP) or rel.startswith("localization/en/")
+        if f.is_file() and keep:
+            _copy_if_changed(f, dest / rel)
+    return dest
+
+
+#: The site's own styles (alabaster's ``custom.css`` hook): pages that follow the window's width
+#: down to a phone's, wide tables that scroll inside themselves, the claims ledger's rows and
+#: status colours (Okabe-Ito hues, each status also named in words), and the recording pages,
+#: whose viewer takes the whole width.
+SITE_CSS = """/* servelib site: written by servelib.site */
+div.document { width: auto; max-width: 1180px; }
+div.footer { width: auto; max-width: 1180px; }
+div.body { min-width: 0; max-width: none; }
+div.body img, div.cell_output img { max-width: 100%; height: auto; }
+div.body table.docutils, div.cell_output table { display: block; max-width: 100%; overflow-x: auto; }
+div.body pre, div.cell_output pre { overflow-x: auto; max-width: 100%; }
+div.highlight { max-width: 100%; }
+div.body code { overflow-wrap: anywhere; }
+div.body p, div.body li, div.body dd { overflow-wrap: break-word; }
+mjx-container, .MathJax_Display { overflow-x: auto; overflow-y: hidden; max-width: 100%; }
+@media screen and (max-width: 875px) {
+  div.document { margin: 0; }
+  div.body { padding: 0 12px; }
+}
+/* claims ledger */
+.ledger-legend { display: flex; flex-wrap: wrap; gap: 6px 14px; margin: 0.6em 0 1em; padding: 0; list-style: none; }
+details.claim { border-bottom: 1px solid #ddd; padding: 2px 0; }
+details.claim > summary { cursor: pointer; display: flex; flex-wrap: wrap; align-items: baseline; gap: 4px 10px; }
+details.claim > summary code { font-size: 0.85em; background: none; }
+details.claim .where { color: #555; font-size: 0.85em; }
+details.claim dl { display: grid; grid-template-columns: minmax(7em, max-content) 1fr; gap: 2px 12px; margin: 6px 0 8px 1.2em; font-size: 0.9em; }
+details.claim dt { font-weight: bold; }
+details.claim dd { margin: 0; min-width: 0; }
+.status { display: inline-block; border-radius: 3px; padding: 0 6px; font-size: 0.82em; white-space: nowrap; border: 1px solid; }
+.status-reproduced { background: #d5efe6; border-color: #009e73; color: #00513b; }
+.status-holds-by-construction { background: #d9ebf7; border-color: #0072b2; color: #003a5c; }
+.status-within-1 { background: #fdf3c9; border-color: #e69f00; color: #5c4000; }
+.status-differs { background: #f9dfcd; border-color: #d55e00; color: #6b2f00; }
+.status-not-reproducible, .status-other { background: #eee; border-color: #777; color: #333; }
+.origin-literature { background: #d9ebf7; border-color: #56b4e9; color: #003a5c; }
+.origin-assumption { background: #fbe3ef; border-color: #cc79a7; color: #5e1f43; }
+.law-statuses { display: flex; flex-wrap: wrap; gap: 4px 8px; }
+/* figures */
+figure.servelib-figure { margin: 1em 0 2em; }
+figure.servelib-figure figcaption { font-size: 0.92em; margin-top: 4px; }
+details.provenance { font-size: 0.85em; margin-top: 4px; }
+details.provenance pre { white-space: pre-wrap; overflow-wrap: anywhere; }
+/* recording pages: the viewer as wide as the window, the sidebar gone */
+div.document:has(iframe.rerun-viewer) { max-width: none; margin: 8px 10px 0; }
+div.document:has(iframe.rerun-viewer) div.sphinxsidebar { display: none; }
+div.document:has(iframe.rerun-viewer) div.bodywrapper { margin-left: 0; }
+div.document:has(iframe.rerun-viewer) div.body { padding: 0 4px; }
+div.document:has(iframe.rerun-viewer) h1 { font-size: 1.6em; margin: 0 0 4px; }
+p.viewer-note { font-size: 0.88em; margin: 0 0 6px; }
+iframe.rerun-viewer { display: block; width: 100%; height: calc(100vh - 30px); min-height: 420px; border: 1px solid #ccc; box-sizing: border-box; }
+"""
+
+
 CONF = '''# Sphinx configuration of the servelib site (written by servelib.site; do not edit here).
 project = "servelib: a replication of Youn, Deterministic Reconstruction of Tennis Serve Mechanics"
 author = "servelib developers"
@@ -378,15 +664,23 @@ nb_merge_streams = True
 nb_ipywidgets_js = {{}}
 exclude_patterns = ["_build", "**.ipynb_checkpoints", "notebooks/README*"]
 html_theme = "alabaster"
-html_theme_options = {{"nosidebar": False, "show_powered_by": False, "page_width": "1180px"}}
+html_theme_options = {{"nosidebar": False, "show_powered_by": False, "page_width": "1180px",
+                      "sidebar_width": "220px"}}
 html_sidebars = {{"**": ["globaltoc.html", "searchbox.html"]}}
 html_extra_path = ["extra"]
-html_static_path = []
+# custom.css: alabaster's own hook (responsive widths, the ledger's and the viewer's styles)
+html_static_path = ["static"]
 html_favicon = "extra/favicon.ico"
 html_last_updated_fmt = None
 html_copy_source = False
 html_show_sourcelink = False
+# MathJax 2 served with the site (the files of the PyPI package jupyter-server-mathjax, copied to
+# _static/mathjax/ by the build): no outside host; STIX web fonts, the only ones it ships
 mathjax_path = {mathjax!r}
+mathjax2_config = {{"HTML-CSS": {{"availableFonts": [], "preferredFont": None, "webFont": "STIX-Web",
+                                  "imageFont": None}},
+                    "showMathMenu": False, "messageStyle": "none"}}
+myst_update_mathjax = False
 suppress_warnings = ["myst.header", "mystnb.unknown_mime_type"]
 '''
 
@@ -521,7 +815,7 @@ def build_site(out, *, cache=None, progress=None, strict: bool = False) -> SiteB
     _write_if_changed(src / "replication.md", report)
     for mode in MODES:
         claims = (art[mode] / "claims.md").read_text(encoding="utf-8")
-        _write_if_changed(src / f"claims-{mode}.md", re.sub(r"(?m)\A# (.*)$", rf"# \1, {mode} mode", claims, count=1))
+        _write_if_changed(src / f"claims-{mode}.md", ledger_page(claims, mode))
         _write_if_changed(src / f"figures-{mode}.md", _figures_page(mode, art[mode], src))
         for name in ("results.json", "series.parquet", "ENVIRONMENT.json", "MANIFEST.json"):
             _copy_if_changed(art[mode] / name, src / "extra" / "data" / mode / name)
@@ -529,10 +823,11 @@ def build_site(out, *, cache=None, progress=None, strict: bool = False) -> SiteB
     _write_if_changed(src / "table1.md", "# Table 1: impact postures\n\n## Paper mode\n\n"
                       + re.sub(r"(?m)^# .*\n", "", table1) + "\n\n## Physics mode\n\n"
                       + re.sub(r"(?m)^# .*\n", "", physics_table))
+    _write_if_changed(src / "static" / "custom.css", SITE_CSS)
     _write_if_changed(src / "index.md", INDEX.format(
         inputs=prov["inputs_sha256"], notebooks="\n".join(f"notebooks/{n[:-6]}" for n in notebooks),
         recordings="\n".join(rec_pages)))
-    _write_if_changed(src / "conf.py", CONF.format(cache=str(work / "jupyter_cache"), mathjax="no-mathjax.js"))
+    _write_if_changed(src / "conf.py", CONF.format(cache=str(work / "jupyter_cache"), mathjax=MATHJAX_PATH))
     timings["pages"] = time.perf_counter() - t0
 
     # 3. sphinx + myst-nb (notebooks from the execution cache)
@@ -559,8 +854,7 @@ def build_site(out, *, cache=None, progress=None, strict: bool = False) -> SiteB
     t0 = time.perf_counter()
     for f in VIEWER_FILES:
         _copy_if_changed(viewer / f, out / VIEWER_DIR / f)
-    # MathJax is not loaded from an outside host: formulas of the notebooks stay as TeX source
-    (out / "_static" / "no-mathjax.js").write_text("/* formulas stay as TeX source */\n", encoding="utf-8")
+    bundle_mathjax(out / "_static" / "mathjax")
     shutil.rmtree(out / "recordings", ignore_errors=True)
     for rel in recordings:
         _copy_if_changed(rec / rel, out / "recordings" / rel)

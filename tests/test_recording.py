@@ -133,7 +133,8 @@ def _expected_paths(names):
             p |= {"/" + recording.body_path(f"world/{s}/{base}", b) for b in recording.SEGMENT_END}
             p.add(f"/world/{s}/{base}")
         racket = "/" + recording.body_path(f"world/{s}/body", "racket")
-        p |= {f"/world/{s}/body/stand_in", f"{racket}/face", f"{racket}/strings"}
+        torso = "/" + recording.body_path(f"world/{s}/body", "torso")
+        p |= {f"/world/{s}/body/stand_in", f"{racket}/face", f"{racket}/strings", f"{torso}/head", f"{torso}/head/nose"}
         p |= {f"/world/{s}/{e}" for e in ("joints", "joint_axes", "racket/normal", "racket/velocity",
                                           "racket/path", "ball", "ball/path", "events/impact", "events/bounce")}
         p |= {f"/speeds/racket_head/{s}", f"/speeds/ball/{s}"}
@@ -216,18 +217,96 @@ def _rgba(packed):
     return np.array([(v >> 24) & 255, (v >> 16) & 255, (v >> 8) & 255, v & 255])
 
 
-def test_torque_parts_differ_in_width_and_lightness_not_only_alpha(files):
+def _part_colour(store, entity):
+    kind = "SeriesPoints" if entity.endswith("/gravity") else "SeriesLines"
+    return _rgba(_static(store, entity, f"{kind}:colors")[0])
+
+
+def test_torque_parts_differ_in_style_and_lightness_not_only_alpha(files):
+    """Total a thick line, inertial a thin line, gravity points; ever greyer; each named in the
+    legend by its part and the joint's symbol and anatomical name (as the tab is)."""
     store = RrdReader(files[0]).store()
-    style = {}
-    for part in recording.TORQUE_PARTS:
-        e = f"/torques/theta7/flat/{part}"
-        rgba = _rgba(_static(store, e, "SeriesLines:colors")[0])
-        style[part] = (rgba, _static(store, e, "SeriesLines:widths")[0])
-        assert rgba[3] == 255 and part in _static(store, e, "SeriesLines:names")[0]
-    w = [style[p][1] for p in recording.TORQUE_PARTS]
-    assert w[0] > w[1] > w[2]                       # total thickest, gravity thinnest
-    chroma = [np.ptp(style[p][0][:3]) for p in recording.TORQUE_PARTS]
+    e = {p: f"/torques/theta7/flat/{p}" for p in recording.TORQUE_PARTS}
+    w = [_static(store, e[p], "SeriesLines:widths")[0] for p in ("total", "inertial")]
+    assert w[0] > w[1]
+    assert _static(store, e["gravity"], "SeriesPoints:markers") and not _chunks(store, e["gravity"], "SeriesLines:widths", True)
+    for p in recording.TORQUE_PARTS:
+        kind = "SeriesPoints" if p == "gravity" else "SeriesLines"
+        name = _static(store, e[p], f"{kind}:names")[0]
+        assert _part_colour(store, e[p])[3] == 255 and p in name and "θ7 distal-arm flexion" in name, name
+    chroma = [np.ptp(_part_colour(store, e[p])[:3]) for p in recording.TORQUE_PARTS]
     assert chroma[0] > chroma[1] > chroma[2]        # and ever greyer
+    assert "θ7 distal-arm flexion" in _static(store, "/angles/theta7/flat", "SeriesLines:names")[0]
+
+
+# Machado, Oliveira & Fernandes (2009), "A physiologically-based model for simulation of color
+# vision deficiency", IEEE TVCG 15(6):1291-1298, Table 1 at severity 1.0, applied to linear RGB.
+MACHADO_DEUTERANOPIA = np.array([[0.367322, 0.860646, -0.227968],
+                                 [0.280085, 0.672501, 0.047413],
+                                 [-0.011820, 0.042940, 0.968881]])
+MACHADO_PROTANOPIA = np.array([[0.152286, 1.052583, -0.204868],
+                               [0.114503, 0.786281, 0.099216],
+                               [-0.003882, -0.048116, 1.051998]])
+
+
+def _linear(rgb):
+    c = np.asarray(rgb[:3], float) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _lab(lin):
+    """CIE L*a*b* (D65) of linear sRGB."""
+    xyz = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]]) @ lin
+    f = xyz / np.array([0.95047, 1.0, 1.08883])
+    f = np.where(f > (6 / 29) ** 3, np.cbrt(f), f / (3 * (6 / 29) ** 2) + 4 / 29)
+    return np.array([116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])])
+
+
+def _seen(rgb, matrix=None):
+    lin = _linear(rgb)
+    return _lab(np.clip(lin if matrix is None else matrix @ lin, 0.0, 1.0))
+
+
+#: Smallest CIE76 colour difference between two serves under simulated colour-vision deficiency:
+#: well above a just-noticeable difference (about 2.3) so that lines read apart at a glance.
+MIN_DELTA_E = 20.0
+
+
+def _min_delta_e(colours, matrix):
+    seen = [_seen(c, matrix) for c in colours]
+    return min(np.linalg.norm(a - b) for i, a in enumerate(seen) for b in seen[i + 1:])
+
+
+def test_serve_colours_stay_apart_under_simulated_deuteranopia(files):
+    """The serves' colours in the file, simulated for deuteranopia and protanopia (Machado 2009),
+    differ by at least MIN_DELTA_E in CIELAB; the paper's red and green do not (the reason for the
+    palette), so the check can fail."""
+    store = RrdReader(files[-1]).store()
+    colours = [_rgba(_static(store, f"/angles/theta7/{s}", "SeriesLines:colors")[0]) for s in ("flat", "slice", "kick")]
+    assert [tuple(c[:3]) for c in colours] == [recording.SERVE_RGB[s] for s in ("flat", "slice", "kick")]
+    for m in (MACHADO_DEUTERANOPIA, MACHADO_PROTANOPIA):
+        assert _min_delta_e(colours, m) >= MIN_DELTA_E
+    assert _min_delta_e(colours, None) >= MIN_DELTA_E
+    paper = [(214, 39, 40), (44, 160, 44), (31, 119, 180)]   # matplotlib's red, green, blue (the figures)
+    assert _min_delta_e(paper, MACHADO_DEUTERANOPIA) < MIN_DELTA_E
+    # the matrix itself: it keeps white white (rows sum to 1) and maps red and green close together
+    np.testing.assert_allclose(MACHADO_DEUTERANOPIA.sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_head_sits_above_the_torso_and_faces_its_anterior_axis(files):
+    """The head's centre lies on the torso's segment line beyond its end, one neck length plus one
+    radius away; the nose starts there and points along the torso frame's +y made normal to the
+    segment (the anterior axis)."""
+    end = np.array([0.02, 0.05, 0.5])
+    centre, tip = recording.head_geometry(end)
+    u = end / np.linalg.norm(end)
+    np.testing.assert_allclose(centre, end + (recording.HEAD["neck"] + recording.HEAD["radius"]) * u, atol=1e-15)
+    nose = (tip - centre) / np.linalg.norm(tip - centre)
+    assert abs(nose @ u) < 1e-12 and nose[1] > 0.99
+    store = RrdReader(files[0]).store()
+    torso = recording.body_path("world/flat/body", "torso")
+    assert _static(store, f"/{torso}/head", "Ellipsoids3D:centers")
+    assert _static(store, f"/{torso}/head/nose", "Capsules3D:lengths")
 
 
 def _luminance(rgb):
@@ -251,7 +330,7 @@ def test_colours_read_on_the_light_and_the_dark_theme(files):
                "ball": _rgba(_static(store, "/world/flat/ball", "Points3D:colors")[0])}
     for s in ("flat", "slice", "kick"):
         for part in recording.TORQUE_PARTS:
-            colours[f"{s} {part}"] = _rgba(_static(store, f"/torques/theta7/{s}/{part}", "SeriesLines:colors")[0])
+            colours[f"{s} {part}"] = _part_colour(store, f"/torques/theta7/{s}/{part}")
     for k, c in colours.items():
         assert min(_contrast(c, dark), _contrast(c, light)) >= 3.0, (k, c)
     assert not np.array_equal(colours["court lines"][:3], colours["net"][:3])
