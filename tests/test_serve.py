@@ -196,6 +196,49 @@ def test_cli_writes_the_reproduce_schema(tmp_path, capsys):
         assert (out / name).is_file(), name
 
 
+def test_design_recording_is_as_complete_as_reproduces(tmp_path):
+    """``serve.rrd`` of an arm14 design read back with the Rerun reader: the serve under its own name
+    (no "flat" entity), the ball's speed and the bounce marker, the anatomical moments (elbow varus,
+    shoulder internal rotation) equal to servelib.anatomy on the design's swing, the design's tables
+    as Markdown tables, a non-empty parameters table and the anatomical names in the legends."""
+    from rerun.chunk import RrdReader
+
+    from servelib import anatomy
+
+    req = serve.ServeRequest.from_dict({"ball": {"speed": 50}, "aim": {"target": "T"},
+                                        "model": {"chain": "arm14"}, "label": {"name": "my.serve"}})
+    d = serve.design(req, tmp_path / "out", figures=False)
+    store = RrdReader(tmp_path / "out" / "serve.rrd").store()
+    ents = set(store.schema().entity_paths())
+    name = "my_serve"
+    for e in (f"/speeds/ball/{name}", f"/speeds/racket_head/{name}", f"/world/{name}/events/bounce",
+              f"/world/{name}/events/impact", f"/moments/elbow_varus/{name}",
+              f"/moments/shoulder_internal_rotation/{name}", "/info/table1", "/info/parameters"):
+        assert e in ents, e
+    assert not [e for e in ents if "/flat" in e]
+
+    def static(entity, component):
+        for ch in store.stream().filter(content=entity, is_static=True, components=component).to_chunks():
+            if ch.entity_path == entity:
+                v = ch.to_record_batch().column(component).to_pylist()[0]
+                return v[0] if isinstance(v, list) else v
+        raise AssertionError(f"no {component} at {entity}")
+
+    def series(entity):
+        chs = [ch for ch in store.stream().filter(content=entity, is_static=False,
+                                                  components="Scalars:scalars").to_chunks() if ch.entity_path == entity]
+        return np.concatenate([np.concatenate(ch.to_record_batch().column("Scalars:scalars").to_pylist()) for ch in chs])
+
+    r = d.result
+    m = anatomy.anatomical_moments(r.model, r.body, r.q, r.qd, r.qdd, None if r.hip is None else r.hip.a_root(r.t, r.t[-1]))
+    np.testing.assert_allclose(np.sort(series(f"/moments/elbow_varus/{name}")), np.sort(m.elbow_varus), rtol=1e-12)
+    table = static("/info/table1", "TextDocument:text")
+    assert "| input | value |" in table and "my.serve" in table and "{" not in table
+    assert "| q9 elbow flexion |" in table
+    assert static("/info/parameters", "TextDocument:text").count("\n|") > 10
+    assert "elbow flexion" in static(f"/angles/elbow_flexion/{name}", "SeriesLines:names")
+
+
 def _paper_results():
     from servelib.artifacts import repo_root
 

@@ -211,7 +211,8 @@ def test_recording_has_one_angle_and_three_torque_series_per_joint(rrd):
             np.testing.assert_allclose(np.concatenate(_series(store, e)), np.degrees(d.q[:, j - 1]), rtol=1e-14)
             for part, ref in zip(recording.TORQUE_PARTS, (d.tau, d.tau_in, d.tau_g)):
                 e = f"/torques/{key}/{serve}/{part}"
-                assert label in _static(store, e, "SeriesLines:names")[0]
+                kind = "SeriesPoints" if part == "gravity" else "SeriesLines"   # gravity drawn as points
+                assert label in _static(store, e, f"{kind}:names")[0]
                 np.testing.assert_array_equal(np.concatenate(_series(store, e)), ref[:, j - 1])
     assert not [e for e in ents if "theta" in e]
 
