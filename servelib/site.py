@@ -358,7 +358,7 @@ def _inline(md: str) -> str:
 
 
 def _cells(line: str) -> list[str]:
-    """The cells of one Markdown table row (``\|`` is a literal bar)."""
+    r"""The cells of one Markdown table row (``\|`` is a literal bar)."""
     body = line.strip()
     body = body[1:] if body.startswith("|") else body
     body = body[:-1] if body.endswith("|") and not body.endswith("\\|") else body
@@ -507,18 +507,16 @@ def _figures_page(mode: str, art: Path, src: Path) -> str:
     return "\n".join(out)
 
 
-#: Where the viewer puts its time cursor when a recording opens: impact (``time_to_impact`` = 0, the
-#: timeline of the recordings' layout), as a fragment of the recording's URL.
-VIEWER_WHEN = "time_to_impact@0s"
+#: The web viewer's options: WebGL (headless browsers and machines without WebGPU draw it too), no
+#: welcome screen, nothing stored in the browser.
 VIEWER_QUERY = "renderer=webgl&hide_welcome_screen&notebook=0&persist=0"
 
 
 def viewer_url(rrd_url: str, depth: str = "../") -> str:
     """The web viewer's address (relative to a page ``depth`` below the site root) for ``rrd_url``
-    (absolute, or relative to the viewer's ``index.html``), opened at :data:`VIEWER_WHEN` in the
-    layout stored in the file (WebGL: headless browsers and machines without WebGPU draw it too)."""
-    return f"{depth}{VIEWER_DIR}/index.html?{VIEWER_QUERY}&url=" + urllib.parse.quote(
-        f"{rrd_url}#when={VIEWER_WHEN}", safe="")
+    (absolute, or relative to the viewer's ``index.html``), with :data:`VIEWER_QUERY`; the viewer
+    opens the file in the layout stored in it."""
+    return f"{depth}{VIEWER_DIR}/index.html?{VIEWER_QUERY}&url=" + urllib.parse.quote(rrd_url, safe="")
 
 
 def _recording_page(rel: str, title: str) -> str:
@@ -528,8 +526,8 @@ def _recording_page(rel: str, title: str) -> str:
     return f"""# {title}
 
 <p class="viewer-note">The Rerun recording <code>{html.escape(rel)}</code> of this build in the Rerun web viewer
-({html.escape(_viewer_version())}, served with this site), in the layout stored in the file, the time cursor at
-impact. Drag to orbit, scroll to zoom, press play in the time panel.
+({html.escape(_viewer_version())}, served with this site), in the layout stored in the file. Drag to orbit, scroll
+to zoom; drag the time cursor to 0 for impact, or press play (the time panel opens from the bottom bar).
 <a class="viewer-full" href="{html.escape(viewer_url("../../recordings/" + rel))}">Open in a window of its own</a> ·
 download <a href="{url}" download>{html.escape(rel)}</a> (open it with <code>rerun {html.escape(Path(rel).name)}</code>,
 viewer 0.41 or newer) · <a href="../index.html">back to the contents</a></p>
@@ -539,7 +537,7 @@ viewer 0.41 or newer) · <a href="../index.html">back to the contents</a></p>
 <script>
   (function () {{
     const frame = document.currentScript.previousElementSibling;
-    const rrd = new URL(frame.dataset.rrd, location.href).href + "#when={VIEWER_WHEN}";
+    const rrd = new URL(frame.dataset.rrd, location.href).href;
     const src = "../{VIEWER_DIR}/index.html?{VIEWER_QUERY}&url=" + encodeURIComponent(rrd);
     document.querySelector("a.viewer-full").href = src;
     frame.src = src;
@@ -607,7 +605,7 @@ div.body img, div.cell_output img { max-width: 100%; height: auto; }
 div.body table.docutils, div.cell_output table { display: block; max-width: 100%; overflow-x: auto; }
 div.body pre, div.cell_output pre { overflow-x: auto; max-width: 100%; }
 div.highlight { max-width: 100%; }
-div.body code { overflow-wrap: anywhere; }
+div.body code, div.body code span.pre { overflow-wrap: anywhere; white-space: normal; }
 div.body p, div.body li, div.body dd { overflow-wrap: break-word; }
 mjx-container, .MathJax_Display { overflow-x: auto; overflow-y: hidden; max-width: 100%; }
 @media screen and (max-width: 875px) {
@@ -617,7 +615,10 @@ mjx-container, .MathJax_Display { overflow-x: auto; overflow-y: hidden; max-widt
 /* claims ledger */
 .ledger-legend { display: flex; flex-wrap: wrap; gap: 6px 14px; margin: 0.6em 0 1em; padding: 0; list-style: none; }
 details.claim { border-bottom: 1px solid #ddd; padding: 2px 0; }
-details.claim > summary { cursor: pointer; display: flex; flex-wrap: wrap; align-items: baseline; gap: 4px 10px; }
+details.claim > summary { cursor: pointer; display: flex; flex-wrap: wrap; align-items: baseline; gap: 4px 10px; list-style: none; }
+details.claim > summary::-webkit-details-marker { display: none; }
+details.claim > summary::before { content: "\\25B8"; color: #777; }
+details.claim[open] > summary::before { content: "\\25BE"; }
 details.claim > summary code { font-size: 0.85em; background: none; }
 details.claim .where { color: #555; font-size: 0.85em; }
 details.claim dl { display: grid; grid-template-columns: minmax(7em, max-content) 1fr; gap: 2px 12px; margin: 6px 0 8px 1.2em; font-size: 0.9em; }
@@ -644,7 +645,7 @@ div.document:has(iframe.rerun-viewer) div.bodywrapper { margin-left: 0; }
 div.document:has(iframe.rerun-viewer) div.body { padding: 0 4px; }
 div.document:has(iframe.rerun-viewer) h1 { font-size: 1.6em; margin: 0 0 4px; }
 p.viewer-note { font-size: 0.88em; margin: 0 0 6px; }
-iframe.rerun-viewer { display: block; width: 100%; height: calc(100vh - 30px); min-height: 420px; border: 1px solid #ccc; box-sizing: border-box; }
+iframe.rerun-viewer { display: block; width: 100%; height: calc(100vh - 120px); min-height: 420px; border: 1px solid #ccc; box-sizing: border-box; }
 """
 
 
@@ -677,8 +678,11 @@ html_show_sourcelink = False
 # MathJax 2 served with the site (the files of the PyPI package jupyter-server-mathjax, copied to
 # _static/mathjax/ by the build): no outside host; STIX web fonts, the only ones it ships
 mathjax_path = {mathjax!r}
+# (MathJax_Blank, its font-load probe, is a local() name: its default url('about:blank') is a request
+# a browser refuses, logged as an error)
 mathjax2_config = {{"HTML-CSS": {{"availableFonts": [], "preferredFont": None, "webFont": "STIX-Web",
-                                  "imageFont": None}},
+                                  "imageFont": None, "styles": {{"@font-face": {{
+                                      "font-family": "MathJax_Blank", "src": "local('MathJax_Blank')"}}}}}},
                     "showMathMenu": False, "messageStyle": "none"}}
 myst_update_mathjax = False
 suppress_warnings = ["myst.header", "mystnb.unknown_mime_type"]

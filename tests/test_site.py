@@ -200,6 +200,80 @@ def test_report_placeholders_fail_loudly():
 
 
 # --------------------------------------------------------------------------------------------
+# Pieces of the site, without a build
+# --------------------------------------------------------------------------------------------
+def test_ledger_page_folds_every_claim_and_input_into_one_row():
+    """paper/claims.md as the ledger page: one folded row per claim and per assumed input, each
+    claim's status as a coloured pill of its own name, the reason inside the fold; the text kept."""
+    from servelib.site import ledger_page, status_class
+
+    md = (ROOT / "paper" / "claims.md").read_text(encoding="utf-8")
+    rows, body = [], False
+    for ln in md.splitlines():   # the body rows of every table: the lines after a |---| line
+        body = ln.startswith("|") and (body or ln.startswith("|---"))
+        if body and not ln.startswith("|---"):
+            rows.append(ln)
+    claims = [ln for ln in md.splitlines() if ln.startswith("| `")]
+    page = ledger_page(md, "paper")
+    assert page.startswith("# Claims ledger, paper mode")
+    assert page.count('<details class="claim">') == len(rows) > len(claims) >= 100
+    assert "| id |" not in page and "|---|" not in page
+    for ln in claims[:20]:
+        cid = ln.split("`")[1]
+        status = [c.strip() for c in ln.strip("|").split("|")][5].split(" (")[0]
+        row = page[page.index(f"<summary><code>{cid}</code>"):]
+        row = row[:row.index("</details>")]
+        assert f'<span class="{status_class(status)}">{status}</span>' in row.split("</summary>")[0], cid
+        assert "<dt>reason</dt>" in row.split("</summary>")[1]
+    assert status_class("holds by construction (x)") == "status status-holds-by-construction"
+    assert status_class("something else") == "status status-other status-something-else"
+
+
+def test_mathjax_bundle_has_what_the_pages_load(tmp_path):
+    """The MathJax copied from the PyPI package holds the script and configuration the pages load
+    (:data:`servelib.site.MATHJAX_PATH`), the TeX input and HTML-CSS output, and the STIX web fonts."""
+    from servelib.site import MATHJAX_PATH, bundle_mathjax
+
+    dest = bundle_mathjax(tmp_path / "mathjax")
+    script, _, query = MATHJAX_PATH.partition("?")
+    assert (dest.parent / script).is_file()
+    assert (dest / "config" / (query.split("=")[1] + ".js")).is_file()
+    assert (dest / "jax" / "input" / "TeX" / "config.js").is_file()
+    assert list((dest / "fonts" / "HTML-CSS" / "STIX-Web").rglob("*.woff"))
+    assert not (dest / "localization" / "de").exists() and (dest / "localization" / "en").is_dir()
+
+
+def _processes_with(arg: str) -> list:
+    out = []
+    for proc in Path("/proc").iterdir():
+        try:
+            cmd = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if arg.encode() in cmd:
+            out.append((proc.name, b" ".join(cmd)[:120]))
+    return out
+
+
+def test_fetching_the_viewer_leaves_no_process(tmp_path, monkeypatch):
+    """The viewer is read from ``rerun --serve-web``: the Python wrapper and the rerun binary it
+    starts are both gone afterwards (no process listens on the ports it was given)."""
+    from servelib import site
+
+    if not Path("/proc").is_dir():
+        pytest.skip("no /proc to look for processes")
+    ports = iter([site._free_port(), site._free_port()])
+    chosen = []
+    monkeypatch.setattr(site, "_free_port", lambda: chosen.append(next(ports)) or chosen[-1])
+    dest = site.fetch_web_viewer(tmp_path / "viewer")
+    assert all((dest / f).is_file() for f in site.VIEWER_FILES)
+    index = (dest / "index.html").read_text(encoding="utf-8")
+    assert "apple-touch-icon" not in index and "fonts.googleapis" not in index and "realFetch" in index
+    time.sleep(0.5)
+    assert len(chosen) == 2 and not [p for port in chosen for p in _processes_with(str(port))]
+
+
+# --------------------------------------------------------------------------------------------
 # The browser
 # --------------------------------------------------------------------------------------------
 class _Quiet(http.server.SimpleHTTPRequestHandler):
@@ -325,6 +399,21 @@ class Chromium:
                 out.append(f"log: {p['entry'].get('text', '')[:200]} {p['entry'].get('url', '')}")
         return out
 
+    def failed_requests(self):
+        """Requests of the page that failed (no answer) or were answered with an HTTP error."""
+        urls = {e["params"]["requestId"]: e["params"]["request"]["url"] for e in self.events
+                if e.get("method") == "Network.requestWillBeSent"}
+        out = [f"{urls.get(e['params']['requestId'], '?')}: {e['params'].get('errorText')}" for e in self.events
+               if e.get("method") == "Network.loadingFailed"]
+        out += [f"{e['params']['response']['url']}: HTTP {e['params']['response']['status']}" for e in self.events
+                if e.get("method") == "Network.responseReceived" and e["params"]["response"]["status"] >= 400]
+        return out
+
+    def window(self, width, height):
+        """The window's size in CSS px (a phone's below 600 px: mobile viewport, touch)."""
+        self.send("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1,
+                  mobile=width < 600)
+
     def outside_requests(self):
         return sorted({e["params"]["request"]["url"] for e in self.events
                        if e.get("method") == "Network.requestWillBeSent"
@@ -351,12 +440,63 @@ def browser():
     b.close()
 
 
+#: The windows every page must fit: a laptop and a phone (CSS px).
+WINDOWS = ((1366, 900), (390, 844))
+#: Waits for MathJax's first typesetting (a page without formulas has no MathJax): "typeset",
+#: "none" or "timeout".
+_MATHJAX_DONE = """new Promise(r => {
+  if (!(window.MathJax && MathJax.Hub)) return r(document.querySelector('.math') ? 'not loaded' : 'none');
+  MathJax.Hub.Register.StartupHook('End', () => r('typeset'));
+  setTimeout(() => r('timeout'), 30000);
+})"""
+#: TeX a reader must never see: the visible text outside code, and MathJax's own error marks.
+_RAW_TEX = r"""(() => {
+  const clone = document.body.cloneNode(true);
+  clone.querySelectorAll('pre, code, script, style, textarea, .highlight, .MathJax_Preview').forEach(e => e.remove());
+  const text = clone.textContent;
+  const hits = text.match(/\\(frac|sqrt|theta|tau|dot|ddot|mathrm|begin|left|right|lVert|dddot)\b|\$\$|\\\(|\\\[/g) || [];
+  return hits.concat([...document.querySelectorAll('.MathJax_Error, merror')].map(e => 'MathJax error: ' + e.textContent));
+})()"""
+#: Every same-site address a page refers to: links, images, scripts, style sheets, frames.
+_REFS = """[...document.querySelectorAll('a[href], link[href], img[src], script[src], iframe[src]')]
+  .map(e => e.href || e.src).filter(u => u && !u.startsWith('about:') && !u.startsWith('data:'))"""
+
+
+def _page_problems(browser, width) -> list:
+    """What is wrong with the page loaded in ``browser`` at a window ``width`` px wide."""
+    bad = browser.errors()
+    mathjax = browser.eval(_MATHJAX_DONE)
+    if mathjax in ("timeout", "not loaded"):
+        bad.append(f"MathJax: {mathjax}")
+    raw = browser.eval(_RAW_TEX)
+    if raw:
+        bad.append(f"unrendered TeX: {raw[:5]}")
+    broken = browser.eval("[...document.images].filter(i => !i.complete || i.naturalWidth === 0).map(i => i.src)")
+    if broken:
+        bad.append(f"images not loaded: {broken}")
+    failed = browser.failed_requests()
+    if failed:
+        bad.append(f"failed requests: {failed[:5]}")
+    outside = browser.outside_requests()
+    if outside:
+        bad.append(f"requests to other hosts: {outside}")
+    wide = browser.eval("document.documentElement.scrollWidth")
+    if wide > width:
+        culprits = browser.eval(f"[...document.querySelectorAll('body *')].filter(e => e.getBoundingClientRect().right > {width} + 1)"
+                                ".slice(-3).map(e => e.tagName + '.' + e.className + ': ' + (e.textContent || '').slice(0, 40))")
+        bad.append(f"{wide} px wide in a {width} px window: {culprits}")
+    return bad
+
+
 def _pages(out: Path) -> list[str]:
     return sorted(p.relative_to(out).as_posix() for p in out.rglob("*.html")
                   if p.parts[len(out.parts)] not in ("_static", "_sources", "recordings"))
 
 
 def test_every_page_loads_without_errors_images_and_links_resolve(served, browser):
+    """Every page at a laptop's and a phone's width: no console error, no failed request, every
+    image loaded, formulas typeset (no TeX source in the visible text), no wider than the window;
+    then every same-site address the pages refer to answers."""
     base, build = served
     pages = _pages(build.out)
     assert len(pages) >= len(build.pages)
@@ -364,23 +504,23 @@ def test_every_page_loads_without_errors_images_and_links_resolve(served, browse
     browser.goto(base + "index.html")  # the error trap itself must see an error
     browser.eval("console.error('probe'); 0")
     assert any("probe" in e for e in browser.errors()), browser.errors()
-    for page in pages:
-        if page.startswith("recordings-pages/"):
-            continue  # with the viewer: test_viewer_shows_every_recording
-        browser.goto(base + page)
-        bad = browser.errors()
-        broken = browser.eval("[...document.images].filter(i => !i.complete || i.naturalWidth === 0).map(i => i.src)")
-        if broken:
-            bad.append(f"images not loaded: {broken}")
-        outside = browser.outside_requests()
-        if outside:
-            bad.append(f"requests to other hosts: {outside}")
-        if bad:
-            problems[page] = bad
-        for href in browser.eval("[...document.querySelectorAll('a[href]')].map(a => a.href)"):
-            if href.startswith(base):
-                links.add(href.split("#")[0])
+    typeset = 0
+    for width, height in WINDOWS:
+        browser.window(width, height)
+        for page in pages:
+            if page.startswith("recordings-pages/"):
+                continue  # with the viewer: test_viewer_shows_every_recording
+            browser.goto(base + page)
+            bad = _page_problems(browser, width)
+            typeset += browser.eval("document.querySelectorAll('.MathJax, .MathJax_Display').length")
+            if bad:
+                problems[f"{page} at {width} px"] = bad
+            for href in browser.eval(_REFS):
+                if href.startswith(base):
+                    links.add(href.split("#")[0])
+    browser.window(1280, 1000)
     assert not problems, problems
+    assert typeset > 100, "the notebooks' formulas are typeset"
     dead = []
     for link in sorted(links):
         try:
@@ -391,6 +531,18 @@ def test_every_page_loads_without_errors_images_and_links_resolve(served, browse
             dead.append((link, str(exc)))
     assert not dead, dead
     assert len(links) > len(pages)
+
+
+def test_the_probes_see_what_they_look_for(served, browser):
+    """The page checks fail on what they look for: raw TeX, a page wider than the window, a
+    failed request (a page of the site's own, altered in the browser)."""
+    base, _ = served
+    browser.goto(base + "index.html")
+    browser.eval("document.body.insertAdjacentHTML('beforeend', '<p>raw $$x$$ and \\\\frac{a}{b}</p>"
+                 "<div style=\"width: 3000px\">wide</div>'); fetch('missing-page.html'); 0")
+    browser.drain(1.0)
+    bad = " ".join(_page_problems(browser, 1366))
+    assert "unrendered TeX" in bad and "px wide in a 1366 px window" in bad and "missing-page.html" in bad, bad
 
 
 def _png_colours(png: bytes) -> tuple[int, float]:
@@ -406,6 +558,28 @@ def _png_colours(png: bytes) -> tuple[int, float]:
     px = np.asarray(img, dtype=float).reshape(-1, 3)
     colours = len(np.unique(px, axis=0))
     return colours, float(np.sqrt(((px - px.mean(axis=0)) ** 2).sum(axis=1).mean()))
+
+
+def _blueprint_views(path) -> set:
+    """The names of the views of the layout stored in the ``.rrd`` at ``path``."""
+    from rerun.chunk import RrdReader
+
+    rd = RrdReader(path)
+    (bp,) = rd.blueprints()
+    names = set()
+    for ch in rd.stream(store=bp).to_chunks():
+        if ch.entity_path.startswith("/view/"):
+            for row in ch.to_record_batch().to_pylist():
+                v = row.get("ViewBlueprint:display_name")
+                if v:
+                    names.add(v[0] if isinstance(v, list) else v)
+    return names
+
+
+def _views_shown(browser) -> set:
+    """The view names the web viewer reports (its state, a protocol buffer, searched for the names)."""
+    raw = browser.eval("Array.from(document.querySelector('iframe.rerun-viewer').contentWindow._handle.viewer_state())")
+    return bytes(raw).decode("utf-8", errors="replace")
 
 
 def test_viewer_shows_every_recording(served, browser):
@@ -436,8 +610,13 @@ def test_viewer_shows_every_recording(served, browser):
                 shown = time.monotonic() - t0
                 (build.out.parent / f"viewer-{rel.replace('/', '-')}.png").write_bytes(png)
                 break
-        report[rel] = (shown, colours, round(spread, 1))
+        stored = _blueprint_views(build.out / "recordings" / rel)
+        state = _views_shown(browser)
+        missing = sorted(v for v in stored if v not in state)
+        report[rel] = (shown, colours, round(spread, 1), f"{len(stored) - len(missing)} of {len(stored)} views")
         assert shown is not None, f"{rel}: no recording frame within {VIEWER_TIMEOUT} s ({colours} colours)"
+        assert len(stored) >= 20 and not missing, f"{rel}: the viewer does not show the stored layout: {missing[:5]}"
+        assert not browser.failed_requests(), (rel, browser.failed_requests())
         errors = browser.errors()
         assert not errors, (rel, errors)
         for href in browser.eval("[...document.querySelectorAll('a[href]')].map(a => a.href)"):
