@@ -146,22 +146,43 @@ def replay(model: ChainModel, body: BodyParams, swing: trajectory.Trajectory, st
     T = float(swing.T) - t0 if horizon is None else check_range("horizon", horizon, 0.0, float(swing.T) - t0, "s",
                                                                 lo_open=True)
     step = check_range("step", step, 0.0, T / 4, "s", lo_open=True)
-    steps = math.ceil(T / step - 1e-9)
+    steps = _steps(T, step)
+    if initial is not None:
+        initial = tuple(as_finite_array(nm, x, (N_JOINTS,)) for nm, x in zip(("initial q", "initial qd"), initial))
+    return _replays(model, body, swing, [t0], [T], steps, initial)[0]
+
+
+def _steps(horizon: float, step: float) -> int:
+    """RK4 steps over ``horizon`` s with steps of at most ``step`` s (:data:`MAX_STEPS` at most)."""
+    steps = math.ceil(horizon / step - 1e-9)
     if steps > MAX_STEPS:
-        raise InputError(f"step must give at most {MAX_STEPS} RK4 steps over T = {T:g} s, got {steps}")
+        raise InputError(f"step must give at most {MAX_STEPS} RK4 steps over T = {horizon:g} s, got {steps}")
+    return steps
+
+
+def _replays(model: ChainModel, body: BodyParams, swing: trajectory.Trajectory, starts, horizons, steps: int,
+             initial=None) -> list:
+    """Classical RK4 of ``M(q) qdd = tau(t) - h(q, qd)`` (:func:`replay`) on several intervals
+    ``[starts[i], starts[i] + horizons[i]]`` (s) of one swing at once, each in ``steps`` steps of
+    ``horizons[i] / steps`` and from the swing's state at its start (or ``initial``, one interval):
+    the intervals are the rows of every array operation. Returns one :class:`Replay` per interval."""
+    t0, T = np.asarray(starts, float)[:, None], np.asarray(horizons, float)[:, None]   # (S, 1)
+    S = t0.shape[0]
     dt = T / steps
-    th = t0 + np.linspace(0.0, T, 2 * steps + 1)                   # t_n and the half steps
-    qs, qds, qdds = trajectory.evaluate(swing, th)
-    tau = inverse_dynamics(model, body, qs, qds, qdds).tau          # tau(t) at every stage time
+    th = t0 + np.linspace(0.0, T[:, 0], 2 * steps + 1, axis=1)         # (S, 2 steps + 1): t_n and half steps
+    qs, qds, qdds = (x.reshape(S, 2 * steps + 1, N_JOINTS) for x in trajectory.evaluate(swing, th.ravel()))
+    tau = inverse_dynamics(model, body, qs.reshape(-1, N_JOINTS), qds.reshape(-1, N_JOINTS),
+                           qdds.reshape(-1, N_JOINTS)).tau.reshape(qs.shape)  # tau(t) at every stage time
 
     def f(q, qd, k):
-        return qd, forward_acceleration(model, body, q, qd, tau[k])[0], float(tau[k] @ qd)
+        return qd, forward_acceleration(model, body, q, qd, tau[:, k]), np.einsum("sj,sj->s", tau[:, k], qd)
 
-    q, qd = np.empty((steps + 1, N_JOINTS)), np.empty((steps + 1, N_JOINTS))
-    W = np.zeros(steps + 1)
-    q[0], qd[0] = qs[0], qds[0]
+    q, qd = np.empty((steps + 1, S, N_JOINTS)), np.empty((steps + 1, S, N_JOINTS))
+    W = np.zeros((steps + 1, S))
+    q[0], qd[0] = qs[:, 0], qds[:, 0]
     if initial is not None:
-        q[0], qd[0] = (as_finite_array(nm, x, (N_JOINTS,)) for nm, x in zip(("initial q", "initial qd"), initial))
+        q[0], qd[0] = initial
+    h = dt[:, 0]
     for i in range(steps):
         k = 2 * i
         y0, v0 = q[i], qd[i]
@@ -171,9 +192,16 @@ def replay(model: ChainModel, body: BodyParams, swing: trajectory.Trajectory, st
         a4, b4, w4 = f(y0 + dt * a3, v0 + dt * b3, k + 2)
         q[i + 1] = y0 + dt / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
         qd[i + 1] = v0 + dt / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
-        W[i + 1] = W[i] + dt / 6.0 * (w1 + 2 * w2 + 2 * w3 + w4)
+        W[i + 1] = W[i] + h / 6.0 * (w1 + 2 * w2 + 2 * w3 + w4)
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-        raise SolverError(f"the replay diverged (non-finite state) at step dt = {dt:g} s")
+        raise SolverError(f"the replay diverged (non-finite state) at step dt = {float(h.max()):g} s")
+    return [_replay_of(model, body, float(h[j]), th[j, ::2], q[:, j], qd[:, j], W[:, j], qs[j], qds[j], tau[j])
+            for j in range(S)]
+
+
+def _replay_of(model, body, dt, t, q, qd, W, qs, qds, tau) -> Replay:
+    """The :class:`Replay` of one interval: its states and their errors against the swing
+    (``qs, qds, tau`` at the stage times) at its end."""
     ends = np.stack([q[0], q[-1], qs[-1]])
     st = forward_kinematics(model, ends)
     J = head_jacobian(model, st)
@@ -181,12 +209,11 @@ def replay(model: ChainModel, body: BodyParams, swing: trajectory.Trajectory, st
     kin = kinetic_energy(model, body, q[[0, -1]], qd[[0, -1]])
     pot = potential_energy(model, body, q[[0, -1]])
     power = np.abs(np.einsum("nj,nj->n", tau[::2], qd))
-    return Replay(dt=dt, t=th[::2], q=q, qd=qd, work=W,
+    return Replay(dt=dt, t=t, q=q, qd=qd, work=W,
                   q_error=float(np.abs(q[-1] - qs[-1]).max()), qd_error=float(np.abs(qd[-1] - qds[-1]).max()),
                   v_head_error=float(np.linalg.norm(v_rep - v_ref)),
                   energy_error=float(abs(kin[1] + pot[1] - kin[0] - pot[0] - W[-1])),
                   work_scale=float(np.trapezoid(power, dx=dt)))
-
 
 
 def multiple_shooting(model: ChainModel, body: BodyParams, swing: trajectory.Trajectory, segment: float,
@@ -197,12 +224,24 @@ def multiple_shooting(model: ChainModel, body: BodyParams, swing: trajectory.Tra
     multiple of it, and is merged into the one before if it is under a quarter of ``segment``);
     ``step``: RK4 step, s. Returns the list of :class:`Replay`. With the open loop's growth held
     to a segment, every segment's end errors stay at the integration error of that segment.
+    Segments of as many steps are integrated together (the rows of one RK4, :func:`replay`).
     """
+    if not isinstance(swing, trajectory.Trajectory):
+        raise InputError(f"swing must be a servelib.trajectory.Trajectory, got {type(swing).__name__}")
     T = float(swing.T)
     segment = check_range("segment", segment, 0.0, T, "s", lo_open=True)
+    step = check_range("step", step, 0.0, None, "s", lo_open=True)
     starts = list(np.arange(0.0, T - 0.25 * segment, segment)) or [0.0]
     ends = starts[1:] + [T]
-    return [replay(model, body, swing, min(step, (b - a) / 4), horizon=b - a, start=a) for a, b in zip(starts, ends)]
+    groups: dict = {}
+    for k, (a, b) in enumerate(zip(starts, ends)):
+        groups.setdefault(_steps(b - a, min(step, (b - a) / 4)), []).append(k)
+    out = [None] * len(starts)
+    for steps, ks in groups.items():
+        reps = _replays(model, body, swing, [starts[k] for k in ks], [ends[k] - starts[k] for k in ks], steps)
+        for k, rep in zip(ks, reps):
+            out[k] = rep
+    return out
 
 
 def linearisation(model: ChainModel, body: BodyParams, q, qd, tau, eps: float = 1e-6) -> np.ndarray:
