@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from servelib import io, ledger, pipeline, recording, resultset, tables, trajectory
+from servelib import io, ledger, parallel, pipeline, recording, resultset, tables, trajectory
 from servelib.errors import InputError
 from servelib.figures import aero as fig_aero
 from servelib.figures import body as fig_body
@@ -52,11 +52,34 @@ def write_trajectory_figures(res: PipelineResult, out_dir) -> list:
         {s: r.swing.T for s, r in rs.items()}, (tp.T_min, tp.T_max), paths=paths, mode=res.mode)
 
 
-def write_artifacts(res: PipelineResult, out, recordings, *, provenance: dict, recording_laws=(),
-                    render: bool = True, with_recordings: bool = True) -> list[Path]:
+def write_stage_figures(res: PipelineResult, figs: Path, content: dict) -> list:
+    """The figures of the stages up to the inverse dynamics (BodyFigure1, impactPostures,
+    ballFlight, the trajectory figures, torque7-10) of ``res`` into ``figs``; their paths."""
+    mode, rs = res.mode, res.serves
+    written = [*fig_body.make_body_figure1(figs, res.model, mode=mode)]
+    written += fig_body.make_impact_postures(figs, {s: r.posture for s, r in rs.items()})
+    physics = res.launches.get("physics")
+    groups = fig_aero.flight_groups(res.launches["paper"], res.comparison,
+                                    physics if physics is not None else res.launches["paper"])
+    if physics is None:  # physics-mode launches not available: the figure shows the other groups only
+        groups = groups[:2]
+    written += fig_aero.save_ball_flight(groups, figs, mode=mode, provenance=content)
+    written += write_trajectory_figures(res, figs)
+    written += fig_dyn.make_torque_figures(figs, {s: r.torques for s, r in rs.items()},
+                                           {s: r.s for s, r in rs.items()}, mode=mode)
+    return written
+
+
+def write_artifacts(res, out, recordings, *, provenance: dict, recording_laws=(),
+                    render: bool = True, with_recordings: bool = True, pool=None) -> list[Path]:
     """Write every artifact of ``res`` under ``out`` (figures/, tables/, claims.md, results.json,
     series.parquet, ENVIRONMENT.json) and ``recordings`` (``*.rrd``). Returns the written paths
     (in their final place).
+
+    ``res``: a :class:`servelib.pipeline.PipelineResult`, or a :class:`servelib.pipeline.PendingRun`
+    whose law comparisons and replays are still jobs of ``pool``: the figures of the first stages
+    are drawn meanwhile. ``pool`` (a :class:`servelib.parallel.Pool`) draws each figure as one job
+    (:func:`servelib.figures.style.rendering`); default: one after another, here.
 
     Content files carry :func:`servelib.provenance.portable` (the inputs digest and the command);
     the machine's package versions, Python, CPU and BLAS go to ``ENVIRONMENT.json`` only. Numbers
@@ -69,28 +92,32 @@ def write_artifacts(res: PipelineResult, out, recordings, *, provenance: dict, r
     ``tables/laws.{csv,md}`` and the claims' law columns. Recordings: the swing of ``res.law``, and
     one set per law of ``recording_laws`` besides (``serve_<x>_<law>.rrd``)."""
     out, recordings = Path(out), Path(recordings)
-    mode, rs = res.mode, res.serves
+    pending = res if isinstance(res, pipeline.PendingRun) else None
+    early = res if pending is None else pending.early
     content = portable(provenance)
     figs = out / "figures"
-    results = results_dict(res, content)
-    with fig_style.collecting(render) as plotted:
-        written = [*fig_body.make_body_figure1(figs, res.model, mode=mode)]
-        written += fig_body.make_impact_postures(figs, {s: r.posture for s, r in rs.items()})
-        physics = res.launches.get("physics")
-        groups = fig_aero.flight_groups(res.launches["paper"], res.comparison,
-                                        physics if physics is not None else res.launches["paper"])
-        if physics is None:  # physics-mode launches not available: the figure shows the other groups only
-            groups = groups[:2]
-        written += fig_aero.save_ball_flight(groups, figs, mode=mode, provenance=content)
-        written += write_trajectory_figures(res, figs)
-        written += fig_dyn.make_torque_figures(figs, {s: r.torques for s, r in rs.items()},
-                                               {s: r.s for s, r in rs.items()}, mode=mode)
-        if "laws_compared" in results:
-            written += fig_laws.make_law_figures(figs, results, results["plausibility"], mode=mode,
-                                                 provenance=content)
-    written.append(_write_json(figs / PLOTTED, {"figures": dict(sorted(plotted.items())),
-                                                "provenance": {"inputs_sha256": content["inputs_sha256"]}}))
-    written += tables.write_table1({s: r.posture for s, r in rs.items()}, out / "tables", provenance=content)
+    with fig_style.rendering(pool or parallel.INLINE):  # the drawings go on while the rest is written
+        with fig_style.collecting(render) as plotted:
+            written = write_stage_figures(early, figs, content)
+            res = early if pending is None else pending.result()
+            results = results_dict(res, content)
+            if "laws_compared" in results:
+                written += fig_laws.make_law_figures(figs, results, results["plausibility"], mode=res.mode,
+                                                     provenance=content)
+        written.append(_write_json(figs / PLOTTED, {"figures": dict(sorted(plotted.items())),
+                                                    "provenance": {"inputs_sha256": content["inputs_sha256"]}}))
+        written += write_records(res, results, out, recordings, content=content, provenance=provenance,
+                                 recording_laws=recording_laws if with_recordings else None)
+    return [Path(p) for p in written]
+
+
+def write_records(res: PipelineResult, results: dict, out: Path, recordings: Path, *, content: dict,
+                  provenance: dict, recording_laws=()) -> list:
+    """Table 1, the laws table, the claims ledger, results.json, series.parquet, ENVIRONMENT.json
+    of ``res`` (its ``results``) under ``out`` and, unless ``recording_laws`` is None, the
+    recordings (:func:`write_artifacts`) in ``recordings``; their paths."""
+    mode, rs = res.mode, res.serves
+    written = list(tables.write_table1({s: r.posture for s, r in rs.items()}, out / "tables", provenance=content))
     by_law = None
     if "laws_compared" in results:
         written += tables.write_laws_table(results, out / "tables", provenance=content)
@@ -99,8 +126,8 @@ def write_artifacts(res: PipelineResult, out, recordings, *, provenance: dict, r
                                        plausible=ledger.law_plausibility(results)))
     written += resultset.write(out, results)
     written.append(_write_json(out / ENVIRONMENT, environment(provenance)))
-    if not with_recordings:
-        return [Path(p) for p in written]
+    if recording_laws is None:
+        return written
     table1_md = (out / "tables" / "table1.md").read_text(encoding="utf-8")
     params = {f"{stem}.{e.key}": e for stem, e in ledger.assumption_entries()}
     sets = [(res.law, {s: recording_data(r) for s, r in rs.items()})]
@@ -110,8 +137,12 @@ def write_artifacts(res: PipelineResult, out, recordings, *, provenance: dict, r
     for law, data in sets:
         written += write_law_recordings(data, recordings, law, mode=mode, table1_md=table1_md, params=params,
                                         provenance=provenance)
-    return [Path(p) for p in written]
+    return written
 
+
+#: What each worker process of :func:`reproduce` imports when it starts (before its first job).
+WORKER_MODULES = ("servelib.pipeline", "servelib.replay", "servelib.laws.compare", "servelib.figures.style",
+                  "mpl_toolkits.mplot3d")
 
 #: The plotted-data summary of a set's figures (``servelib.figures.style.plotted_data``).
 PLOTTED = "plotted.json"
@@ -281,7 +312,7 @@ def check_law(law: str) -> str:
 
 
 def reproduce(out=None, serves=SERVES, mode="paper", recordings=None, *, progress=None,
-              law: str = DEFAULT_LAW, ghost: bool = True) -> list[Path]:
+              law: str = DEFAULT_LAW, ghost: bool = True, workers: int | None = None) -> list[Path]:
     """Run the pipeline and publish every artifact: ``out`` and ``recordings`` each receive the
     complete new set, or keep their complete previous set (:class:`servelib.io.Publisher`: staged
     on the destination's filesystem, locked, journaled, swapped by rename, with a manifest).
@@ -297,6 +328,10 @@ def reproduce(out=None, serves=SERVES, mode="paper", recordings=None, *, progres
     in the recordings' names. ``all``: the main law ``paper`` plus recordings of every law.
     ``ghost``: run the forward-dynamics replay (``pipeline.run(replay=True)``, about 1 s per serve)
     and draw it in the recordings.
+    ``workers``: processes for the law comparisons, the replays and the figures' drawing
+    (:func:`servelib.parallel.pool`; default one per core, 1 = everything in this process; the
+    artifacts are the same). As for any program that starts processes, a script calling this with
+    more than one worker must do so under ``if __name__ == "__main__":``.
     """
     progress = progress if progress is not None else (lambda line: print(line, file=sys.stderr, flush=True))
     if mode not in MODES:
@@ -316,13 +351,14 @@ def reproduce(out=None, serves=SERVES, mode="paper", recordings=None, *, progres
         pub_out, pub_rec = pubs
         # one BLAS thread: the committed artifacts must not depend on the machine's thread count,
         # whose split of a matrix product moves the last bits of the results
-        with threadpool_limits(limits=1, user_api="blas"):
-            res = run(mode, serves, progress=progress, law=main, compare=tuple(LAWS), replay=ghost)
+        with threadpool_limits(limits=1, user_api="blas"), parallel.pool(workers, WORKER_MODULES) as jobs:
+            pending = pipeline.start(mode, serves, progress=progress, law=main, compare=tuple(LAWS), replay=ghost,
+                                     pool=jobs)
             prov = make_provenance(command_line(mode, serves, law))
-            with _stage("artifacts (figures, Table 1, claims, results.json, recordings)", res.timings, progress), \
-                    provenance_of_run(prov):
-                write_artifacts(res, pub_out.new, pub_rec.new, provenance=prov,
-                                recording_laws=tuple(LAWS) if law == "all" else ())
+            with _stage("artifacts (figures, Table 1, claims, results.json, recordings)", pending.early.timings,
+                        progress), provenance_of_run(prov):
+                write_artifacts(pending, pub_out.new, pub_rec.new, provenance=prov,
+                                recording_laws=tuple(LAWS) if law == "all" else (), pool=jobs)
             if keep_environment_if_unchanged(pub_out.new, pub_out.dest):
                 progress(f"[servelib] {out}: every content file is unchanged; its {ENVIRONMENT} "
                          "(the environment that made it) is kept")

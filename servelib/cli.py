@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "other than paper writes by default into <out>/laws/<law>")
     r.add_argument("--no-ghost", action="store_true",
                    help="skip the forward-dynamics replay drawn as a ghost in the recordings (about 1 s per serve)")
+    r.add_argument("--workers", type=_positive_int, default=None,
+                   help="processes for the law comparisons, replays and figures (default: one per core; "
+                        "1 = all in this process; the artifacts are the same)")
     c = sub.add_parser("check", help="regenerate the set and compare it with the committed one within stated tolerances")
     c.add_argument("--mode", choices=MODES + ("all",), default="all", help="which set (default: all = both)")
     c.add_argument("--against", default=None, type=_folder,
@@ -116,7 +119,7 @@ def _serve_parser(sub) -> None:
     v.add_argument("--kind", help="figure style: flat, slice or kick (default: from the spin)")
     v.add_argument("--no-figures", dest="figures", action="store_false", help="skip the figures")
     v.add_argument("--no-recording", dest="recording", action="store_false", help="skip serve.rrd")
-    v.add_argument("--pdf", action="store_true", help="write each figure as PDF too (slower: font subsetting)")
+    v.add_argument("--pdf", action="store_true", help="write each figure as PDF too (slower: about twice the time of a figure)")
 
 
 def _positive_int(value: str) -> int:
@@ -205,7 +208,7 @@ def _run(args) -> int | None:
 
         serves = SERVES if args.serve == "all" else (args.serve,)
         artifacts.reproduce(out=args.out, serves=serves, mode=args.mode, recordings=args.recordings, law=args.law,
-                            ghost=not args.no_ghost)
+                            ghost=not args.no_ghost, workers=args.workers)
     elif args.command == "model":
         from servelib import mjcf, urdf
 

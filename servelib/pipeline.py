@@ -140,7 +140,7 @@ def _stage(name: str, timings: dict, progress):
 
 
 def run(mode: str = "paper", serves=SERVES, *, progress=None, law: str = laws.DEFAULT_LAW,
-        compare=(), replay: bool = False) -> PipelineResult:
+        compare=(), replay: bool = False, pool=None) -> PipelineResult:
     """Run the four stages for ``serves`` in ``mode`` (``"paper"`` or ``"physics"``).
 
     ``progress``: a callable taking one line (e.g. ``print``), called before and after each stage.
@@ -151,7 +151,46 @@ def run(mode: str = "paper", serves=SERVES, *, progress=None, law: str = laws.DE
     ``replay``: also run the forward-dynamics replay of each cubic swing by multiple shooting
     (``data/pipeline.toml`` ``[replay]``; about 1 s per serve) into ``ServeResult.replay`` (not for
     another ``law``'s swing).
+    ``pool``: a :class:`servelib.parallel.Pool` that runs each serve's law comparisons and replay
+    as separate jobs (default: one after another in this process; the results are the same).
+    :func:`start` returns before those jobs end.
     """
+    return start(mode, serves, progress=progress, law=law, compare=compare, replay=replay, pool=pool).result()
+
+
+class PendingRun:
+    """A run whose first four stages are done and whose law comparisons and replays are jobs of a
+    :class:`servelib.parallel.Pool` (:func:`start`). ``early`` is the :class:`PipelineResult`
+    without them (``laws`` and ``replay`` None); :meth:`result` waits for the jobs and returns the
+    complete result (once; later calls return the same object)."""
+
+    def __init__(self, early: PipelineResult, law_jobs: dict, replay_jobs: dict, compare: tuple, progress):
+        self.early, self._laws, self._replays = early, law_jobs, replay_jobs
+        self._compare, self._progress, self._done = compare, progress, None
+
+    def result(self) -> PipelineResult:
+        if self._done is not None:
+            return self._done
+        res, out = self.early, dict(self.early.serves)
+        if self._laws:
+            with _stage(f"trajectory laws {', '.join(self._compare)}", res.timings, self._progress):
+                for s, jobs in self._laws.items():
+                    out[s] = dataclasses.replace(out[s], laws={name: f.result() for name, f in jobs.items()})
+        if self._replays:
+            with _stage("forward-dynamics replay (multiple shooting)", res.timings, self._progress):
+                for s, f in self._replays.items():
+                    out[s] = dataclasses.replace(out[s], replay=f.result())
+        self._done = dataclasses.replace(res, serves=out)
+        return self._done
+
+
+def start(mode: str = "paper", serves=SERVES, *, progress=None, law: str = laws.DEFAULT_LAW,
+          compare=(), replay: bool = False, pool=None) -> PendingRun:
+    """The stages of :func:`run` up to the inverse dynamics, then its law comparisons and replays
+    submitted to ``pool`` (default :data:`servelib.parallel.INLINE`: run here, at once): a
+    :class:`PendingRun`, so that a caller can draw what needs only the first stages meanwhile."""
+    from servelib import parallel
+
     if mode not in MODES:
         raise InputError(f"mode must be one of {MODES}, got {mode!r}")
     if law not in laws.LAWS:
@@ -162,6 +201,7 @@ def run(mode: str = "paper", serves=SERVES, *, progress=None, law: str = laws.DE
     compare = tuple(compare)
     if any(c not in laws.LAWS for c in compare):
         raise InputError(f"compare must hold laws among {tuple(laws.LAWS)}, got {compare!r}")
+    pool = parallel.INLINE if pool is None else pool
     cfg = PipelineConfig.from_data()
     timings: dict = {}
     model = ChainModel.from_data()
@@ -188,31 +228,45 @@ def run(mode: str = "paper", serves=SERVES, *, progress=None, law: str = laws.DE
         for s in serves:
             P = postures[s]
             out[s] = serve_result(launches[s], P, *swings[s], dynamics.BodyParams.from_data(P.model), cfg)
+    early = PipelineResult(mode=mode, serves=out, comparison=comparison, launches=both, model=model,
+                           config=cfg, timings=timings, unavailable=unavailable, law=law)
+    law_jobs = {}
     if compare:
-        from servelib.laws import compare as lc
-        goals = lc.Plausibility.from_data(tp)
-        with _stage(f"trajectory laws {', '.join(compare)}", timings, progress):
-            for s in serves:
-                r, P = out[s], postures[s]
-                given = {law: r.law_result} if r.law_result is not None else {}
-                settings = laws.LawSettings.from_data(P.model, traj=tp)
-                cmp = {}
-                for name in compare:
-                    res = given.get(name) or laws.plan(name, P.model, tp.q_initial, P.ik.q, P.racket.v_racket_W,
-                                                       traj=tp, body=r.body, settings=settings)
-                    cmp[name] = lc.law_comparison(P.model, r.body, res, cfg.samples, goals, settings.speed_cap)
-                out[s] = dataclasses.replace(r, laws=cmp)
-    if replay:
-        from servelib import replay as fwd
+        goals = lc_plausibility(tp)
+        for s in serves:
+            r = out[s]
+            law_jobs[s] = {name: pool.submit(compare_law, r, name, tp, cfg.samples, goals) for name in compare}
+    replay_jobs = {} if not replay else {s: pool.submit(replay_swing, r, cfg) for s, r in out.items()
+                                         if r.law_result is None}
+    return PendingRun(early, law_jobs, replay_jobs, compare, progress)
 
-        with _stage("forward-dynamics replay (multiple shooting)", timings, progress):
-            for s, r in out.items():
-                if r.law_result is not None:
-                    continue
-                path = fwd.shooting_path(r.model, r.body, r.swing, cfg.replay_segment, cfg.replay_step)
-                out[s] = dataclasses.replace(r, replay=path)
-    return PipelineResult(mode=mode, serves=out, comparison=comparison, launches=both, model=model,
-                          config=cfg, timings=timings, unavailable=unavailable, law=law)
+
+def lc_plausibility(tp: trajectory.TrajectoryParams):
+    """The plausibility goals of the law comparison (:class:`servelib.laws.compare.Plausibility`)."""
+    from servelib.laws import compare as lc
+
+    return lc.Plausibility.from_data(tp)
+
+
+def compare_law(r: ServeResult, name: str, tp: trajectory.TrajectoryParams, samples: int, goals):
+    """One law's :class:`servelib.laws.compare.LawComparison` for the serve of ``r`` at ``samples``
+    uniform times: the pipeline's own swing when ``name`` is ``r.law`` (not the cubic), else the
+    law planned between the same end states for ``r.body``."""
+    from servelib.laws import compare as lc
+
+    P = r.posture
+    settings = laws.LawSettings.from_data(P.model, traj=tp)
+    res = r.law_result if (r.law_result is not None and name == r.law) else laws.plan(
+        name, P.model, tp.q_initial, P.ik.q, P.racket.v_racket_W, traj=tp, body=r.body, settings=settings)
+    return lc.law_comparison(P.model, r.body, res, samples, goals, settings.speed_cap)
+
+
+def replay_swing(r: ServeResult, cfg: PipelineConfig):
+    """The multiple-shooting forward-dynamics replay of the cubic swing of ``r``
+    (:func:`servelib.replay.shooting_path`, ``data/pipeline.toml`` ``[replay]``)."""
+    from servelib import replay as fwd
+
+    return fwd.shooting_path(r.model, r.body, r.swing, cfg.replay_segment, cfg.replay_step)
 
 
 def plan_serve_swing(posture: ik.ServePosture, tp: trajectory.TrajectoryParams, T: float | None = None,

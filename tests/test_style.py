@@ -92,3 +92,47 @@ def test_legends_above_sit_outside_the_axes():
     assert bb.y0 >= ab.y1 - 0.5 and tb.y0 >= bb.y1 - 0.5
     assert tb.y1 <= fig.bbox.y1 + 0.5
     assert [t.get_text() for t in top.get_texts()] == list(style.SERVE_COLORS)
+
+
+def _to_unicode_chars(pdf: bytes) -> set:
+    """The characters every ToUnicode CMap of ``pdf`` maps a glyph code to (``bfrange`` arrays and
+    ``bfchar`` pairs, UTF-16BE hex), read from the file's deflated streams."""
+    import re
+    import zlib
+
+    chars = set()
+    for m in re.finditer(rb"stream\r?\n", pdf):
+        try:
+            text = zlib.decompressobj().decompress(pdf[m.end():])
+        except zlib.error:
+            continue
+        if b"begincmap" not in text:
+            continue
+        for hexstr in re.findall(rb"<([0-9a-fA-F]{4,})>", text.split(b"endcodespacerange", 1)[1]):
+            if len(hexstr) % 4 == 0:
+                chars.update(bytes.fromhex(hexstr.decode()).decode("utf-16-be", "replace"))
+    return chars
+
+
+def test_pdf_text_is_searchable(tmp_path):
+    """Every character of the figure's labels, the Greek of a torque included, has a Unicode
+    mapping in the PDF (what a viewer's search and copy read), whatever the glyph embedding."""
+    fig = _fig()
+    fig.axes[0].set_ylabel("torque τ (N m)")
+    pdf, _ = style.save_figure(fig, tmp_path, "torque7", mode="paper", provenance=PROV)
+    mapped = _to_unicode_chars(pdf.read_bytes())
+    assert set("torque τ (N m)" + "t / T (1)" + "flatslicekick") - {" "} <= mapped, mapped
+
+
+def test_figures_drawn_in_worker_processes_have_the_same_bytes(tmp_path):
+    """save_figure inside rendering(pool) of two worker processes writes the same bytes as drawn
+    here, and the files exist once the block has ended."""
+    from servelib import parallel
+
+    here = style.save_figure(_fig(), tmp_path / "here", "torque7", mode="paper", provenance=PROV)
+    with parallel.pool(2) as jobs:
+        with style.rendering(jobs):
+            there = style.save_figure(_fig(), tmp_path / "there", "torque7", mode="paper", provenance=PROV)
+        assert jobs.parallel
+    for a, b in zip(here, there):
+        assert a.read_bytes() == b.read_bytes()

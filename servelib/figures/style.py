@@ -62,6 +62,9 @@ PNG_DPI = 200
 MODES = ("paper", "physics")
 
 #: The rcParams of the style. ``svg.hashsalt`` and ``pdf.compression`` keep output deterministic.
+#: ``pdf.fonttype`` 3 embeds the glyphs a PDF uses as Type 3 procedures with a ToUnicode map (the
+#: text stays searchable and copyable) and takes about half the time of a PDF with TrueType (42)
+#: subsets, which fontTools makes once per font and PDF (``benchmarks/bench_reproduce.py``).
 STYLE = {
     "figure.dpi": 100,
     "savefig.dpi": PNG_DPI,
@@ -80,7 +83,7 @@ STYLE = {
     "axes.spines.top": False,
     "axes.spines.right": False,
     "lines.linewidth": 1.4,
-    "pdf.fonttype": 42,
+    "pdf.fonttype": 3,
     "pdf.compression": 6,
     "svg.hashsalt": "servelib",
     "path.simplify": False,
@@ -204,6 +207,26 @@ def joint_grid(groups: dict, titles: dict, *, ylabel: str, xlabel: str):
 #: Points of an artist kept in its plotted-data summary (evenly spaced, both ends included).
 SUMMARY_POINTS = 9
 _COLLECTORS: list = []   # (store, render) of the collections in progress (:func:`collecting`)
+_RENDERERS: list = []    # (pool, jobs) of the renderings in progress (:func:`rendering`)
+
+
+@contextlib.contextmanager
+def rendering(pool):
+    """Within the block, :func:`save_figure` hands each figure's drawing (its PDF and PNG) to a job
+    of ``pool`` (a :class:`servelib.parallel.Pool`; the figure travels pickled, as it is when
+    saved) and returns at once; leaving the block waits for every drawing and re-raises the first
+    failure. A pool without worker processes draws each figure at once, as outside the block."""
+    if not pool.parallel:
+        yield
+        return
+    jobs: list = []
+    _RENDERERS.append((pool, jobs))
+    try:
+        yield
+    finally:
+        _RENDERERS.pop()
+    for job in jobs:
+        job.result()
 
 
 @contextlib.contextmanager
@@ -291,6 +314,13 @@ def _atomic_savefig(fig: Figure, path: Path, fmt: str, **kw) -> None:
         fig.savefig(tmp, format=fmt, **kw)
 
 
+def _render(fig: Figure, saves: list) -> None:
+    """Write ``fig`` once per ``(path, format, savefig keywords)`` of ``saves``, in the style."""
+    with style_context():
+        for path, fmt, kw in saves:
+            _atomic_savefig(fig, path, fmt, **kw)
+
+
 def save_figure(fig: Figure, out_dir: str | os.PathLike, label: str, *, mode: str,
                 provenance: dict | None = None, formats: tuple = ("pdf", "png")) -> tuple[Path, ...]:
     """Write ``fig`` as ``<out_dir>/<label>.pdf`` (vector) and ``<label>.png`` (:data:`PNG_DPI`).
@@ -300,6 +330,7 @@ def save_figure(fig: Figure, out_dir: str | os.PathLike, label: str, *, mode: st
     in the PDF's ``Subject``/``Keywords`` and in PNG text chunks (``Description`` holds the whole
     provenance as JSON; ``servelib:mode``, ``servelib:inputs`` are separate chunks). Each file is
     written to a temporary file in ``out_dir`` and renamed, so no partial file remains on failure.
+    Inside :func:`rendering` a job of its pool draws the files, which exist once the block has ended.
 
     Parameters
     ----------
@@ -314,8 +345,8 @@ def save_figure(fig: Figure, out_dir: str | os.PathLike, label: str, *, mode: st
     provenance : dict, optional
         From :func:`provenance`; computed here when omitted.
     formats : tuple of str
-        Which of ``"pdf"``, ``"png"`` to write (default both; PNG alone skips the PDF's font
-        subsetting, most of the time of a figure).
+        Which of ``"pdf"``, ``"png"`` to write (default both; PNG alone skips the PDF's glyph
+        embedding, about half the time of a figure).
 
     Returns
     -------
@@ -346,9 +377,11 @@ def save_figure(fig: Figure, out_dir: str | os.PathLike, label: str, *, mode: st
             store[label] = summary
             if not render:
                 return ()
-        for f in formats:
-            if f == "pdf":
-                _atomic_savefig(fig, pdf, "pdf", metadata=pdf_meta)
-            else:
-                _atomic_savefig(fig, png, "png", metadata=png_meta, dpi=PNG_DPI)
+        saves = [(pdf, "pdf", {"metadata": pdf_meta}) if f == "pdf" else
+                 (png, "png", {"metadata": png_meta, "dpi": PNG_DPI}) for f in formats]
+        if _RENDERERS:
+            pool, jobs = _RENDERERS[-1]
+            jobs.append(pool.submit(_render, fig, saves))
+        else:
+            _render(fig, saves)
     return tuple(pdf if f == "pdf" else png for f in formats)
