@@ -30,7 +30,7 @@ def design(request, out, **options):
 
     ``request``: a :class:`servelib.serve.ServeRequest`, a dict of its tables (``ball``, ``aim``,
     ``contact``, ``player``, ``model`` with ``chain``, ``law``, ``T``, ``label``; README.md, "Design
-    a serve") or the path of a request TOML file. ``options``: ``figures``, ``recording``, ``pdf``,
+    a serve") or the path of a request TOML file. ``options``: ``figures``, ``recording``, ``pdf``, ``cross_check``,
     ``progress``. Returns the :class:`servelib.serve.Design`; an impossible request raises
     :class:`InputError` or :class:`SolverError` naming the input and writes nothing.
     """

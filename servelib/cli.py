@@ -120,6 +120,9 @@ def _serve_parser(sub) -> None:
     v.add_argument("--no-figures", dest="figures", action="store_false", help="skip the figures")
     v.add_argument("--no-recording", dest="recording", action="store_false", help="skip serve.rrd")
     v.add_argument("--pdf", action="store_true", help="write each figure as PDF too (slower: about twice the time of a figure)")
+    v.add_argument("--cross-check", dest="cross_check", action="store_true",
+                   help="also solve the swing's QP with cvxpy/OSQP and require agreement with the closed form "
+                        "(results.json solver_agreement; about 0.5 s)")
 
 
 def _positive_int(value: str) -> int:
@@ -220,7 +223,8 @@ def _run(args) -> int | None:
         from servelib import serve
 
         req = serve.ServeRequest.from_args(args)
-        d = serve.design(req, args.out, figures=args.figures, recording=args.recording, pdf=args.pdf)
+        d = serve.design(req, args.out, figures=args.figures, recording=args.recording, pdf=args.pdf,
+                         cross_check=args.cross_check)
         print(serve.summary_line(d))
     elif args.command == "export":
         from servelib import opensim_export

@@ -7,8 +7,6 @@ the allowed range.
 
 from __future__ import annotations
 
-import numpy as np
-
 
 class ServelibError(ValueError):
     """Base class of servelib's errors (a ``ValueError``)."""
@@ -26,7 +24,7 @@ class SolverError(ServelibError):
     """A solver did not converge or reported a status other than success."""
 
 
-def as_finite_array(name: str, value, shape: tuple | None = None, *, last: tuple | None = None) -> np.ndarray:
+def as_finite_array(name: str, value, shape: tuple | None = None, *, last: tuple | None = None) -> "np.ndarray":
     """Return ``value`` as a float array, or raise :class:`InputError` naming ``name``.
 
     Parameters
@@ -40,6 +38,8 @@ def as_finite_array(name: str, value, shape: tuple | None = None, *, last: tuple
     last : tuple, optional
         Required trailing dimensions (leading batch axes are free).
     """
+    import numpy as np  # here, not at the top: the command line's --help needs no numpy
+
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:

@@ -270,7 +270,8 @@ def replay_swing(r: ServeResult, cfg: PipelineConfig):
 
 
 def plan_serve_swing(posture: ik.ServePosture, tp: trajectory.TrajectoryParams, T: float | None = None,
-                     law: str = laws.DEFAULT_LAW, body: dynamics.BodyParams | None = None):
+                     law: str = laws.DEFAULT_LAW, body: dynamics.BodyParams | None = None, *,
+                     cross_check: bool = True):
     """The trajectory stage of one serve (Sec. 4): ``(swing_time, swing, sweep, law_result)``.
 
     ``T`` (s) is the rule's choice (:func:`servelib.trajectory.choose_T`, ``data/trajectory.toml``)
@@ -279,7 +280,9 @@ def plan_serve_swing(posture: ik.ServePosture, tp: trajectory.TrajectoryParams, 
     ``q^(F)`` with the impact model's racket-head velocity, and the sweep is the residual check over
     ``tp.sweep_T``. For another ``law`` of :mod:`servelib.laws`, ``law_result`` is that law's swing
     between the same end states (``T`` as given, or the law's own choice) for ``body`` (default:
-    ``data/body.toml``'s subject on the posture's chain), else ``None``.
+    ``data/body.toml``'s subject on the posture's chain), else ``None``. ``cross_check``: solve the
+    cubic's QP with OSQP too (:func:`servelib.trajectory.plan_swing`; ``servelib serve`` skips it
+    unless asked).
     """
     P, v = posture, posture.racket.v_racket_W
     choice = trajectory.choose_T(P.model, tp.q_initial, P.ik.q, v, tp)
@@ -287,7 +290,7 @@ def plan_serve_swing(posture: ik.ServePosture, tp: trajectory.TrajectoryParams, 
         Q0, Q1, Q2 = choice.effort_coefficients
         choice = dataclasses.replace(choice, T=float(T), at_bound=False, rule="requested",
                                      effort=float(Q0 / T + Q1 + Q2 * T))
-    swing = trajectory.plan_swing(P.model, tp.q_initial, P.ik.q, v, choice.T, tp)
+    swing = trajectory.plan_swing(P.model, tp.q_initial, P.ik.q, v, choice.T, tp, cross_check=cross_check)
     sweep = trajectory.sweep_T(P.model, tp.q_initial, P.ik.q, v, tp.sweep_T, free=tp.free)
     alt = None if law == laws.DEFAULT_LAW else laws.plan(
         law, P.model, tp.q_initial, P.ik.q, v, T, traj=tp,
@@ -408,7 +411,7 @@ def serve_entry(r: ServeResult, launch_velocity: dict) -> dict:
         "kkt_multipliers": _list(r.swing.kkt.multipliers),
         "kkt_residual_sweep": {"T": _list(r.sweep.T), "residual": _list(r.sweep.residual),
                                "objective": _list(r.sweep.objective)},
-        "solver_agreement": float(r.swing.agreement),
+        "solver_agreement": None if r.swing.agreement is None else float(r.swing.agreement),
         "recipe_error": r.recipe_error,
         "tau_peak": {f"theta{j + 1}": float(np.max(np.abs(r.torques.tau[:, j]))) for j in range(r.torques.tau.shape[1])},
         "head_path": head_path_measures(r.chain, r.model),

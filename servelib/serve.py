@@ -568,9 +568,12 @@ def solve_posture(req: ServeRequest, model, launch: aero.ServeLaunch, params: ik
                           "move the contact over the hitting shoulder, or change the aim or spin") from exc
 
 
-def solve(req: ServeRequest, *, progress=None) -> Design:
+def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Design:
     """Run the stages for ``req`` (module docstring); raises :class:`InputError` /
-    :class:`SolverError` with one line naming the input, the margin and the fix."""
+    :class:`SolverError` with one line naming the input, the margin and the fix. ``cross_check``:
+    also solve the cubic's QP with cvxpy/OSQP and require the closed form's agreement
+    (:func:`servelib.trajectory.plan_swing`; ``solver_agreement`` in results.json, else null);
+    off by default, as it costs more than the rest of the stages on the paper's chain."""
     timings: dict = {}
     cfg = pipeline.PipelineConfig.from_data()
     with pipeline._stage("ball flight and aim (Sec. 3)", timings, progress):
@@ -583,7 +586,7 @@ def solve(req: ServeRequest, *, progress=None) -> Design:
     with pipeline._stage("trajectory (Sec. 4)", timings, progress):
         swing = pipeline.plan_serve_swing(P, trajectory.TrajectoryParams.for_model(P.model, sex=req.player.sex),
                                           req.T, law=req.law,
-                                          body=player_body)
+                                          body=player_body, cross_check=cross_check)
     with pipeline._stage("inverse dynamics (Sec. 5)", timings, progress):
         res = pipeline.serve_result(launch, P, *swing, player_body, cfg)
     return Design(request=req, result=res, side=side, timings=timings)
@@ -819,13 +822,13 @@ def command_line(req: ServeRequest) -> str:
 
 
 def design(request: ServeRequest, out, *, figures: bool = True, recording: bool = True, pdf: bool = False,
-           progress=None) -> Design:
+           progress=None, cross_check: bool = False) -> Design:
     """Solve ``request`` and publish its artifacts into ``out`` as one transaction
     (:class:`servelib.io.Publisher`): ``results.json``, ``figures/`` (``Angle7To10``,
     ``<kind>Serve3D``, ``torque7..10``; on another chain ``jointAngles``, ``<kind>Serve3D``,
     ``jointTorques``; with ``figures``) and ``serve.rrd`` (with
-    ``recording``; PNG figures, and PDF too with ``pdf``). An impossible request raises before
-    anything is written."""
+    ``recording``; PNG figures, and PDF too with ``pdf``). ``cross_check``: :func:`solve`'s. An
+    impossible request raises before anything is written."""
     from servelib import io
     from servelib.provenance import fixed as provenance_of_run
     from servelib.provenance import provenance as make_provenance
@@ -836,7 +839,7 @@ def design(request: ServeRequest, out, *, figures: bool = True, recording: bool 
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is not a folder")
     t0 = time.perf_counter()
-    d = solve(request, progress=progress)
+    d = solve(request, progress=progress, cross_check=cross_check)
     prov = make_provenance(command_line(request))
     pub = io.Publisher(out, "--out").open(progress)
     try:

@@ -451,10 +451,10 @@ class Trajectory:
         Optimised joints.
     kkt : KKTSolution
         Closed-form solution (residual, multipliers, cond).
-    osqp : KKTSolution
-        cvxpy/OSQP solution of the same problem.
-    agreement : float
-        ``|x_osqp - x_kkt| / |x_kkt|`` (1).
+    osqp : KKTSolution or None
+        cvxpy/OSQP solution of the same problem (None when planned without the cross-check).
+    agreement : float or None
+        ``|x_osqp - x_kkt| / |x_kkt|`` (1); None without the cross-check.
     extrapolation : float
         :func:`evaluate` accepts ``t`` in ``[-extrapolation, T + extrapolation]``, s.
     """
@@ -465,8 +465,8 @@ class Trajectory:
     v_target: np.ndarray
     free: np.ndarray
     kkt: KKTSolution
-    osqp: KKTSolution
-    agreement: float
+    osqp: KKTSolution | None
+    agreement: float | None
     extrapolation: float
 
     @property
@@ -501,16 +501,21 @@ def _delta(q_initial, q_final, free):
     return qI, qF, d
 
 
-def plan_swing(model: ChainModel, q_initial, q_final, v_target, T, params: TrajectoryParams) -> Trajectory:
+def plan_swing(model: ChainModel, q_initial, q_final, v_target, T, params: TrajectoryParams, *,
+               cross_check: bool = True) -> Trajectory:
     """Plan the swing theta^I -> theta^F in time ``T`` (s) reaching ``v_target`` (m/s) at impact.
 
     ``J = head_jacobian`` at ``q_final`` (analytic, Eq. 11); the QP is solved in closed form
-    (:func:`solve_kkt`) and with OSQP (:func:`solve_kkt_osqp`); a relative disagreement above
+    (:func:`solve_kkt`) and, with ``cross_check`` (default), with OSQP (:func:`solve_kkt_osqp`,
+    about half a second with cvxpy's import); a relative disagreement above
     :data:`AGREEMENT_RTOL` raises :class:`SolverError`. Angles in rad.
     """
     qI, qF, d = _delta(q_initial, q_final, params.free)
     J = head_jacobian(model, forward_kinematics(model, qF))
     kkt = solve_kkt(J, d, v_target, T, free=params.free)
+    if not cross_check:
+        return Trajectory(float(T), qI, qF, as_finite_array("v_target", v_target, shape=(3,)), params.free.copy(),
+                          kkt, None, None, params.extrapolation)
     osqp = solve_kkt_osqp(J, d, v_target, T, free=params.free, params=params)
     agree = relative_difference(osqp, kkt)
     if agree > AGREEMENT_RTOL:

@@ -506,3 +506,23 @@ def test_a_player_is_compared_with_and_capped_at_the_own_sex(sex, height, mass, 
     assert (tilt["literature"], tilt["event"], tilt["group"]) == (raw["fleisig2003"]["posture"]["trunk_tilt_at_impact"]["value"],
                                                                   "impact", "pooled")
     assert "an input" in tilt["model_frame"]
+
+
+def test_the_swing_is_cross_checked_by_osqp_only_when_asked(tmp_path, capsys):
+    """``servelib serve`` skips the cvxpy/OSQP solve of the swing's QP unless ``--cross-check``: the
+    swing is the closed-form KKT solution either way (the same samples); with the cross-check the
+    two solvers agree within AGREEMENT_RTOL and results.json records their relative difference,
+    without it null."""
+    req = serve.ServeRequest.from_dict({"ball": {"speed": 50.0}, "aim": {"target": "body"}})
+    plain, checked = serve.solve(req), serve.solve(req, cross_check=True)
+    assert plain.result.swing.osqp is None and plain.result.swing.agreement is None
+    assert checked.result.swing.osqp.status == "optimal"
+    assert 0.0 <= checked.result.swing.agreement <= trajectory.AGREEMENT_RTOL
+    np.testing.assert_array_equal(plain.result.q, checked.result.q)
+    for flags, agreement in (([], None), (["--cross-check"], checked.result.swing.agreement)):
+        out = tmp_path / ("checked" if flags else "plain")
+        assert cli.main(["serve", "--speed", "50", "--target", "body", "--out", str(out), "--no-figures",
+                         "--no-recording", *flags]) == 0
+        got = json.loads((out / "results.json").read_text(encoding="utf-8"))["serves"]["serve"]["solver_agreement"]
+        assert got == (None if agreement is None else pytest.approx(agreement, rel=1e-2, abs=1e-15)), (flags, got)
+    capsys.readouterr()
