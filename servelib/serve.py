@@ -694,23 +694,151 @@ def literature_comparison(d: Design) -> list:
     return literature_rows(d.result, pl.sex, g * pl.mass * pl.height)
 
 
-def plausibility(d: Design) -> dict:
-    """Whether the design is plausible: ``{"plausible", "at_speed_cap_at_impact", "caps_deg_s",
-    "torque_limits"}``. A joint whose speed at impact reaches ``data/laws.toml``
-    plausibility.at_cap_fraction of its cap (the player's sex's caps, :class:`LawSettings`) sits at
-    its cap, and the design is then not plausible. The chains have no joint-torque limits (the
-    torques are results, compared with the literature), so only the speed caps decide."""
-    from servelib.laws import compare as lc
+#: The literature row judged against the internal-rotation band (``data/laws.toml``
+#: plausibility.ir_low..ir_high x the group's mean); the other moment rows are judged against its
+#: upper end only (a light load is not implausible, a load above every measured serve is).
+IR_ROW = "shoulder internal rotation moment at MER"
+GROUP_WORD = {"men": "men's", "women": "women's", "pooled": "pooled"}
 
+
+@dataclass(frozen=True)
+class PlausibilityLimits:
+    """The bounds a plausible design stays within: ``data/laws.toml`` [plausibility]
+    (``ir_band`` (lo, hi) and ``speed_factor``, x the literature mean, 1; ``trunk_max`` N m;
+    ``at_cap_fraction`` 1) and ``data/serve.toml`` plausibility.rom_tolerance (deg)."""
+
+    ir_band: tuple
+    trunk_max: float
+    speed_factor: float
+    at_cap_fraction: float
+    rom_tolerance: float
+
+    @classmethod
+    def from_data(cls) -> "PlausibilityLimits":
+        d = load("laws")
+        return cls(ir_band=(d.number("plausibility.ir_low", "1", 0.0, 10.0),
+                            d.number("plausibility.ir_high", "1", 0.0, 10.0)),
+                   trunk_max=d.number("plausibility.trunk_max", "N m", 1.0, 1e5),
+                   speed_factor=d.number("plausibility.speed_factor", "1", 1.0, 10.0),
+                   at_cap_fraction=d.number("plausibility.at_cap_fraction", "1", 0.0, 1.0),
+                   rom_tolerance=load("serve").number("plausibility.rom_tolerance", "deg", 0.0, 90.0))
+
+
+def _check(check: str, quantity: str, value: float, unit: str, passed: bool, limit: str, reason: str) -> dict:
+    return {"check": check, "quantity": quantity, "value": float(value), "unit": unit, "limit": limit,
+            "passed": bool(passed), "reason": None if passed else reason}
+
+
+def cap_checks(d: Design, lim: PlausibilityLimits) -> tuple:
+    """One check per capped joint: |dq_j/dt| at impact below ``at_cap_fraction`` of its speed cap
+    (the player's sex's caps, :class:`servelib.laws.LawSettings`); returns ``(checks, caps rad/s)``."""
     r = d.result
     tp = trajectory.TrajectoryParams.for_model(r.model, sex=d.request.player.sex)
-    settings = laws.LawSettings.from_data(r.model, traj=tp)
-    frac = load("laws").number("plausibility.at_cap_fraction", "1", 0.0, 1.0)
-    at = lc.joints_at_cap(r.qd[-1], settings.speed_cap, frac)
-    return {"plausible": not at, "at_speed_cap_at_impact": [f"theta{j}" for j in at],
-            "caps_deg_s": {f"theta{j + 1}": float(np.rad2deg(c)) for j, c in enumerate(settings.speed_cap)
-                           if np.isfinite(c)},
-            "cap_fraction": frac, "torque_limits": "none (the chain has no joint-torque limits)"}
+    caps = laws.LawSettings.from_data(r.model, traj=tp).speed_cap
+    out = []
+    for j in np.flatnonzero(np.isfinite(caps)):
+        v, c = float(np.rad2deg(abs(r.qd[-1, j]))), float(np.rad2deg(caps[j]))
+        out.append(_check("speed cap at impact", f"theta{j + 1}", v, "deg/s", v < lim.at_cap_fraction * c,
+                          f"< {100 * lim.at_cap_fraction:.0f} % of the cap {c:.0f} deg/s",
+                          f"theta{j + 1} at {100 * v / c:.0f} % of its speed cap at impact ({v:.0f} of {c:.0f} deg/s)"))
+    return out, caps
+
+
+def rom_checks(r: pipeline.ServeResult, lim: PlausibilityLimits) -> list:
+    """One check per joint whose swing leaves its range of motion (:func:`swing_outside_rom`): failed
+    beyond ``rom_tolerance`` deg."""
+    return [_check("range of motion", k, v, "deg", v <= lim.rom_tolerance, f"<= {lim.rom_tolerance:g} deg outside",
+                   f"the swing leaves the range of motion of {_joint(r.model, k)} by {v:.0f} deg "
+                   f"(tolerance {lim.rom_tolerance:g} deg)") for k, v in swing_outside_rom(r).items()]
+
+
+def _joint(model, key: str) -> str:
+    """``"theta2 (torso flexion/extension)"``: a joint key with its label (the label's own
+    ``θ<j>`` prefix dropped)."""
+    label = re.sub(r"^θ\d+\s*", "", model.labels[int(key[5:]) - 1])
+    return f"{key} ({label})"
+
+
+def trunk_check(r: pipeline.ServeResult, lim: PlausibilityLimits) -> dict:
+    """The largest peak |tau| of the trunk joints (the chain's ``trunk`` group) against ``trunk_max``."""
+    from servelib.laws.compare import groups_of
+
+    jt = np.asarray(groups_of(r.model)["trunk"]) - 1
+    peak = np.max(np.abs(r.torques.tau[:, jt]), axis=0)
+    j = int(jt[int(np.argmax(peak))])
+    v = float(peak.max())
+    return _check("trunk torque", f"theta{j + 1}", v, "N m", v <= lim.trunk_max, f"<= {lim.trunk_max:g} N m",
+                  f"trunk peak |tau| {v:.0f} N m at {_joint(r.model, f'theta{j + 1}')} above {lim.trunk_max:g} N m")
+
+
+def literature_check(row: dict, lim: PlausibilityLimits) -> dict | None:
+    """A literature row (:func:`literature_rows`) judged by its ratio to the measured mean: the
+    internal-rotation moment at MER inside ``ir_band``, the other moments at most its upper end,
+    the speeds at most ``speed_factor``; ``None`` for a row no band applies to (an angle)."""
+    q, ratio, unit = row["quantity"], row["ratio"], row["unit"]
+    lo, hi = lim.ir_band
+    if q == IR_ROW:
+        ok, limit = lo <= ratio <= hi, f"{lo:g}-{hi:g} x the mean"
+    elif unit in ("N m", "% BW height"):
+        ok, limit = ratio <= hi, f"<= {hi:g} x the mean"
+    elif unit in ("deg/s", "m/s"):
+        ok, limit = ratio <= lim.speed_factor, f"<= {lim.speed_factor:g} x the mean"
+    else:
+        return None
+    return _check("literature", q, row["model"], unit, ok, limit,
+                  f"{q} {_num(row['model'])} {unit} is {ratio:.2f} x the {GROUP_WORD[row['group']]} mean "
+                  f"{row['literature']:g} {unit} (plausible: {limit})")
+
+
+def _num(v: float) -> str:
+    """``v`` at three significant digits or to the unit, without an exponent."""
+    a = abs(v)
+    return f"{v:.0f}" if a >= 100 else f"{v:.1f}" if a >= 10 else f"{v:.2f}"
+
+
+def plausibility(d: Design) -> dict:
+    """Whether the design is plausible, with the reasons: ``{"plausible", "reasons",
+    "at_speed_cap_at_impact", "checks", "not_evaluable", "not_judged", "caps_deg_s", "cap_fraction",
+    "limits", "torque_limits"}``.
+
+    A design is plausible when every check passes (:class:`PlausibilityLimits`):
+
+    * no joint at its speed cap at impact (``at_cap_fraction`` of the cap, :func:`cap_checks`);
+    * the swing inside the ranges of motion to ``rom_tolerance`` deg (:func:`rom_checks`);
+    * the trunk's peak |tau| at most ``trunk_max`` (:func:`trunk_check`);
+    * each literature row of the player's group (:func:`literature_comparison`) inside its band
+      (:func:`literature_check`).
+
+    ``reasons`` are the failed checks, one short sentence each; ``not_evaluable`` the literature rows
+    the chain cannot show (no model value, e.g. the values at MER on a chain without an elbow);
+    ``not_judged`` the rows no band applies to (angles). The chains have no joint-torque limits (the
+    torques are results, compared with the literature)."""
+    r, lim = d.result, PlausibilityLimits.from_data()
+    checks, caps = cap_checks(d, lim)
+    checks += rom_checks(r, lim)
+    checks.append(trunk_check(r, lim))
+    not_evaluable, not_judged = [], []
+    for row in literature_comparison(d):
+        if row["model"] is None:
+            not_evaluable.append(f"{row['quantity']} ({row['model_frame']})")
+            continue
+        c = literature_check(row, lim)
+        (not_judged.append(row["quantity"]) if c is None else checks.append(c))
+    reasons = [c["reason"] for c in checks if not c["passed"]]
+    return {"plausible": not reasons, "reasons": reasons,
+            "at_speed_cap_at_impact": [c["quantity"] for c in checks
+                                       if c["check"] == "speed cap at impact" and not c["passed"]],
+            "checks": checks, "not_evaluable": not_evaluable, "not_judged": not_judged,
+            "caps_deg_s": {f"theta{j + 1}": float(np.rad2deg(c)) for j, c in enumerate(caps) if np.isfinite(c)},
+            "cap_fraction": lim.at_cap_fraction,
+            "limits": {"ir_band": list(lim.ir_band), "trunk_max_N_m": lim.trunk_max, "speed_factor": lim.speed_factor,
+                       "rom_tolerance_deg": lim.rom_tolerance},
+            "torque_limits": "none (the chain has no joint-torque limits)"}
+
+
+def verdict(pl: dict) -> str:
+    """``"plausible"`` or ``"NOT PLAUSIBLE: <reason>; <reason>"`` of a :func:`plausibility` dict."""
+    return "plausible" if pl["plausible"] else "NOT PLAUSIBLE: " + "; ".join(pl["reasons"])
 
 
 def impact_posture_inputs(r: pipeline.ServeResult) -> dict:
@@ -738,7 +866,7 @@ def results(d: Design, provenance: dict | None = None) -> dict:
     "bounce_point_court", "serves": {name: <reproduce's per-serve entry>}}`` (``paper/README.md``).
     The entry's numbers are in the paper's frame; ``bounce_point_court`` is the bounce in the fixed
     court frame of the request."""
-    r = d.result
+    r, pl = d.result, plausibility(d)
     entry = pipeline.serve_entry(r, {"paper": None, "physics": None,
                                      "physics_mode": pipeline._list(r.launch.launch_velocity)})
     out = {"mode": "design", "chain": r.model.name,
@@ -751,7 +879,8 @@ def results(d: Design, provenance: dict | None = None) -> dict:
            "bounce_point_court": to_paper_frame(r.launch.flight.bounce_point[:2], d.request.player).tolist(),
            "swing_outside_rom_deg": swing_outside_rom(r),
            "literature_comparison": literature_comparison(d),
-           "plausibility": plausibility(d),
+           "plausibility": pl,
+           "verdict": verdict(pl),
            "impact_posture_inputs": impact_posture_inputs(r),
            "serves": {d.request.name: entry}}
     if provenance is not None:
@@ -782,11 +911,62 @@ def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("pn
                                        (tp.T_min, tp.T_max), paths=paths, model=model)
     plt.close(figs.pop("TSweep"))  # the residual-flatness check of Sec. 4.3 is in results.json
     figs.update(fig_dyn.torque_figures({k: r.torques}, {k: r.s}, model=model))
+    note = verdict_note(plausibility(d))
     written = []
     for label, fig in figs.items():
+        annotate_verdict(fig, note)
         written += save_figure(fig, out_dir, label, mode="physics", provenance=provenance, formats=formats)
         plt.close(fig)
     return written
+
+
+#: Characters per line of the verdict note under a design's figures.
+NOTE_WIDTH = 110
+
+
+def verdict_note(pl: dict) -> str:
+    """The verdict as the figures show it: ``"Design: plausible"`` or ``"Design: NOT PLAUSIBLE"``
+    and one reason a line (wrapped at :data:`NOTE_WIDTH` characters)."""
+    import textwrap
+
+    if pl["plausible"]:
+        return "Design: plausible"
+    lines = [f"Design: NOT PLAUSIBLE ({len(pl['reasons'])} reason{'s' if len(pl['reasons']) > 1 else ''})"]
+    for why in pl["reasons"]:
+        lines += textwrap.wrap("- " + why, NOTE_WIDTH, subsequent_indent="  ")
+    return "\n".join(lines)
+
+
+#: Font size (pt) of the verdict note and its line height (x the font size).
+NOTE_FONT_PT, NOTE_LINE = 5.5, 1.35
+
+
+def annotate_verdict(fig, note: str) -> None:
+    """Put ``note`` (:func:`verdict_note`) in a band added under ``fig``'s axes: the figure grows by
+    the band's height and its axes keep their size (the constrained layout is confined above it,
+    axes placed by hand move up)."""
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    from matplotlib.transforms import Bbox
+
+    w, h = fig.get_size_inches()
+    band = (note.count("\n") + 1.5) * NOTE_LINE * NOTE_FONT_PT / 72.0
+    H = h + band
+    anchors = [leg.get_bbox_to_anchor().transformed(fig.transFigure.inverted()) for leg in fig.legends]
+    fig.set_size_inches(w, H)
+    engine = fig.get_layout_engine()
+    up = lambda y: (y * h + band) / H  # noqa: E731 - a figure fraction of the old height in the new
+    if isinstance(engine, ConstrainedLayoutEngine):
+        engine.set(rect=(0.0, band / H, 1.0, 1.0 - band / H))
+    else:
+        for ax in fig.axes:
+            x0, y0, aw, ah = ax.get_position().bounds
+            ax.set_position((x0, up(y0), aw, ah * h / H))
+        for leg, bb in zip(fig.legends, anchors):
+            leg.set_bbox_to_anchor(Bbox([[bb.x0, up(bb.y0)], [bb.x1, up(bb.y1)]]), transform=fig.transFigure)
+    fig.text(0.01, (band - 0.25 * NOTE_LINE * NOTE_FONT_PT / 72.0) / H, note, ha="left", va="top",
+             fontsize=NOTE_FONT_PT, family="monospace", linespacing=NOTE_LINE,
+             color="black" if note.endswith(": plausible") else "firebrick", gid="servelib-verdict")
 
 
 def write_design(d: Design, out, *, figures: bool = True, recording: bool = True, provenance: dict,
@@ -871,17 +1051,14 @@ def summary_line(d: Design) -> str:
             f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s, "
             f"hip {r.posture.ik.hip_height:.2f} m, racket head "
             f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; ")
-    pl = plausibility(d)
-    verdict = ("; plausible" if pl["plausible"] else
-               f"; NOT PLAUSIBLE: {', '.join(pl['at_speed_cap_at_impact'])} at "
-               f"{'its speed cap' if len(pl['at_speed_cap_at_impact']) == 1 else 'their speed caps'} at impact")
+    said = "; " + verdict(plausibility(d))
     if r.model.name == DEFAULT_CHAIN:
-        return head + f"peak |tau| theta6 {peak[5]:.1f}, theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m" + verdict
+        return head + f"peak |tau| theta6 {peak[5]:.1f}, theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m" + said
     rows = {row["quantity"]: row for row in literature_comparison(d)}
     parts = [f"{name} {rows[name + ' moment at MER']['model']:.1f}" for name in
              (n.replace("_", " ") for n in LITERATURE_MOMENTS) if name + " moment at MER" in rows]
     rise = "" if r.hip is None else f", hip drive {r.hip.h_impact - r.hip.h_start:.2f} m"
-    return head + f"moments at MER {', '.join(parts)} N m{rise}" + verdict
+    return head + f"moments at MER {', '.join(parts)} N m{rise}" + said
 
 
 def main_progress(line: str) -> None:

@@ -501,10 +501,8 @@ def test_a_player_is_compared_with_and_capped_at_the_own_sex(sex, height, mass, 
     assert pl["caps_deg_s"]["theta8"] == pytest.approx(cap, rel=1e-12)
     at = [j for j in range(14) if abs(d.result.qd[-1, j]) >= pl["cap_fraction"] * np.deg2rad(pl["caps_deg_s"].get(f"theta{j + 1}", np.inf))]
     assert pl["at_speed_cap_at_impact"] == [f"theta{j + 1}" for j in at]
-    assert pl["plausible"] == (not at)
+    _assert_reasons_by_hand(d, pl)
     assert serve.results(d)["plausibility"] == pl
-    line = serve.summary_line(d)
-    assert line.endswith("; plausible") if not at else "NOT PLAUSIBLE: " + ", ".join(pl["at_speed_cap_at_impact"]) in line
     assert np.rad2deg(np.abs(d.result.qd[:, 7]).max()) <= cap * (1 + 1e-6)
     # The trunk at impact is an input (held at the IK's reference): results.json says so, with the
     # chain file's reference and ranges (read here with tomllib), and its tilt above the horizontal
@@ -526,3 +524,122 @@ def test_a_player_is_compared_with_and_capped_at_the_own_sex(sex, height, mass, 
     assert (tilt["literature"], tilt["event"], tilt["group"]) == (raw["fleisig2003"]["posture"]["trunk_tilt_at_impact"]["value"],
                                                                   "impact", "pooled")
     assert "an input" in tilt["model_frame"]
+
+
+# -- the plausibility verdict, reason by reason --------------------------------------------------------
+def _expected_failures(d) -> dict:
+    """The checks a design fails, recomputed from the swing's arrays and the data files read with
+    tomllib: ``{(check, quantity): the reason's numbers as the sentence prints them}``."""
+    import tomllib
+
+    from servelib.params import data_dir
+
+    raw = lambda name: tomllib.loads((data_dir() / name).read_text())  # noqa: E731
+    laws_t, r, pl = raw("laws.toml")["plausibility"], d.result, serve.plausibility(d)
+    frac, trunk_max = laws_t["at_cap_fraction"]["value"], laws_t["trunk_max"]["value"]
+    lo, hi, sf = laws_t["ir_low"]["value"], laws_t["ir_high"]["value"], laws_t["speed_factor"]["value"]
+    tol = raw("serve.toml")["plausibility"]["rom_tolerance"]["value"]
+    if r.model.name == "paper12":
+        lim, trunk = raw("ik.toml")["limits"]["candidate"], [1, 2, 3]
+    else:
+        chain = raw(f"chains/{r.model.name}.toml")
+        lim, trunk = chain["limits"], chain["torque"]["groups"]["trunk"]["value"]
+    out = {}
+    q, qd = np.rad2deg(r.q), np.rad2deg(r.qd)
+    for key, c in pl["caps_deg_s"].items():          # the caps themselves are checked above (theta8)
+        v = abs(qd[-1, int(key[5:]) - 1])
+        if v >= frac * c:
+            out[("speed cap at impact", key)] = [f"{100 * v / c:.0f} %", f"{v:.0f} of {c:.0f} deg/s"]
+    for j in range(q.shape[1]):
+        e = max(np.max(q[:, j] - lim["upper"]["value"][j]), np.max(lim["lower"]["value"][j] - q[:, j]))
+        if e > tol:
+            out[("range of motion", f"theta{j + 1}")] = [f"by {e:.0f} deg", f"tolerance {tol:g} deg"]
+    peaks = {j: np.max(np.abs(r.torques.tau[:, j - 1])) for j in trunk}
+    j = max(peaks, key=peaks.get)
+    if peaks[j] > trunk_max:
+        out[("trunk torque", f"theta{j}")] = [f"{peaks[j]:.0f} N m at theta{j}", f"above {trunk_max:g} N m"]
+    for row in serve.literature_comparison(d):
+        if row["model"] is None:
+            continue
+        ratio = row["model"] / row["literature"]
+        if row["quantity"] == "shoulder internal rotation moment at MER":
+            bad = not lo <= ratio <= hi
+        elif row["unit"] in ("N m", "% BW height"):
+            bad = ratio > hi
+        elif row["unit"] in ("deg/s", "m/s"):
+            bad = ratio > sf
+        else:
+            continue
+        if bad:
+            out[("literature", row["quantity"])] = [f"is {ratio:.2f} x the", f"{row['literature']:g} {row['unit']}"]
+    return out
+
+
+def _assert_reasons_by_hand(d, pl):
+    """Every failed check of ``pl`` and only those, each reason carrying the hand-computed numbers;
+    the verdict in results.json and the terminal line."""
+    want = _expected_failures(d)
+    failed = {(c["check"], c["quantity"]): c["reason"] for c in pl["checks"] if not c["passed"]}
+    assert set(failed) == set(want), (sorted(failed), sorted(want))
+    for k, needles in want.items():
+        for n in needles:
+            assert n in failed[k], f"{n!r} not in {failed[k]!r}"
+    assert pl["reasons"] == [failed[k] for k in failed]
+    assert pl["plausible"] == (not want)
+    res = serve.results(d)
+    verdict = "plausible" if not want else "NOT PLAUSIBLE: " + "; ".join(pl["reasons"])
+    assert res["verdict"] == verdict
+    assert serve.summary_line(d).endswith("; " + verdict)
+
+
+def test_paper12_verdict_names_every_failed_check():
+    """The paper's cubic on paper12: a 50 m/s flat serve leaves the trunk's range of motion, loads
+    the trunk far beyond the plausible peak and the shoulder's horizontal adduction beyond twice the
+    men's mean; the values at MER cannot be shown (no elbow) and are listed as not evaluable."""
+    d = serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": 50}, "aim": {"target": "T"}}))
+    pl = serve.plausibility(d)
+    _assert_reasons_by_hand(d, pl)
+    kinds = {c["check"] for c in pl["checks"] if not c["passed"]}
+    assert {"range of motion", "trunk torque", "literature"} <= kinds and not pl["plausible"]
+    assert sorted(n.split(" (")[0] for n in pl["not_evaluable"]) == sorted(
+        ["shoulder external rotation at MER", "shoulder internal rotation moment at MER", "elbow varus moment at MER"])
+    assert "trunk tilt above horizontal at impact" in pl["not_judged"]
+
+
+def test_cubic_on_arm14_is_not_plausible_with_its_loads_and_excursions():
+    """The cubic on arm14 (a woman's slice wide): the swing leaves several ranges of motion by tens
+    of degrees and the verdict says so with the numbers."""
+    req = serve.ServeRequest.from_dict({"ball": {"speed": 45, "topspin_rpm": 800, "sidespin_rpm": 2500},
+                                        "aim": {"target": "wide"}, "player": {"height": 1.70, "mass": 60, "sex": "female"},
+                                        "model": {"chain": "arm14", "law": "min_jerk"}})
+    d = serve.solve(req)
+    pl = serve.plausibility(d)
+    _assert_reasons_by_hand(d, pl)
+    assert sum(c["check"] == "range of motion" and not c["passed"] for c in pl["checks"]) >= 3
+
+
+def test_the_verdict_note_fits_under_the_axes():
+    """The note added to a design's figure lies inside the canvas, below every axes, and the axes
+    keep their size in inches (constrained layout and axes placed by hand)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from servelib.figures.style import figure
+
+    pl = {"plausible": False, "reasons": ["first reason 1.0 N m", "x" * 300]}
+    note = serve.verdict_note(pl)
+    assert note.splitlines()[0] == "Design: NOT PLAUSIBLE (2 reasons)" and len(note.splitlines()) >= 4
+    assert serve.verdict_note({"plausible": True, "reasons": []}) == "Design: plausible"
+    for layout in ("constrained", None):
+        fig, ax = figure(layout=layout)
+        ax.plot([0, 1], [0, 1])
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        h0 = ax.get_window_extent().height
+        serve.annotate_verdict(fig, note)
+        canvas.draw()
+        rend = canvas.get_renderer()
+        (txt,) = [t for t in fig.texts if t.get_gid() == "servelib-verdict"]
+        box = txt.get_window_extent(rend)
+        assert txt.get_text() == note
+        assert box.y0 >= 0 and box.y1 < ax.get_tightbbox(rend).y0
+        assert ax.get_window_extent().height == pytest.approx(h0, rel=0.02 if layout else 1e-9)
