@@ -218,6 +218,8 @@ def _run(args) -> int | None:
 
         req = serve.ServeRequest.from_args(args)
         d = serve.design(req, args.out, figures=args.figures, recording=args.recording, pdf=args.pdf)
+        for w in d.warnings:
+            sys.stderr.write(f"servelib: warning: {w}\n")
         print(serve.summary_line(d))
     elif args.command == "export":
         from servelib import opensim_export

@@ -74,21 +74,61 @@ def allowed_laws() -> tuple:
     return LAWS
 
 
+def speed_max() -> float:
+    """The fastest ball speed a request may ask for, m/s (``data/serve.toml`` limits.speed_max)."""
+    return load("serve").number("limits.speed_max", "m/s", 1.0, aero.AeroParams.from_data().speed_max)
+
+
+def _speed_range() -> str:
+    v = speed_max()
+    return f"(0, {v:g}] m/s = (0, {v / KMH:.0f}] km/h"
+
+
 def _speed(value) -> float:
     """A speed in m/s from a number (m/s) or a string ``"<number> m/s"`` / ``"<number> km/h"``."""
     if isinstance(value, str):
         m = re.fullmatch(r"\s*([-+0-9.eE]+)\s*(m/s|km/h|kmh|kph)?\s*", value)
-        if not m:
+        v = None
+        if m:
+            try:
+                v = float(m.group(1))
+            except ValueError:
+                v = None
+        if v is None or not math.isfinite(v):
             raise InputError(f"ball speed {value!r} must be a number in m/s or '<number> m/s' / "
-                             "'<number> km/h'")
-        try:
-            v = float(m.group(1))
-        except ValueError as exc:
-            raise InputError(f"ball speed {value!r} must be a number in m/s or km/h") from exc
+                             f"'<number> km/h' in the allowed range {_speed_range()}")
         return v * (KMH if m.group(2) in ("km/h", "kmh", "kph") else 1.0)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"ball speed must be a number (m/s) or a string with km/h, got {value!r}")
+        raise InputError(f"ball speed must be a number (m/s) or a string with km/h in the allowed range "
+                         f"{_speed_range()}, got {value!r}")
     return float(value)
+
+
+def _bounded(name: str, value, lo: float, hi: float, unit: str, *, lo_open: bool = False,
+             above_ok: bool = False) -> float:
+    """``value`` as a float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``), else an
+    :class:`InputError` naming ``name``, the allowed range and, for a number outside it, the nearest
+    allowed value (``lo`` itself excluded when open: then no nearest is named). ``above_ok``: a
+    finite value above ``hi`` is returned (a later stage refuses it with a fix of its own)."""
+    rng = f"{'(' if lo_open else '['}{lo}, {hi}] {unit}".rstrip()
+    try:
+        v = float(value) if not isinstance(value, (str, bytes, bool)) else math.nan
+    except (TypeError, ValueError):
+        v = math.nan
+    if not math.isfinite(v):
+        what = "a number" if isinstance(value, (str, bytes, bool)) or not isinstance(value, (int, float)) else \
+            "a finite number"
+        raise InputError(f"{name} must be {what} in the allowed range {rng}, got {value!r}")
+    if above_ok and v > hi:
+        return v
+    try:
+        return check_range(name, v, lo, hi, unit, lo_open=lo_open)
+    except InputError as exc:
+        if v > hi:
+            raise InputError(f"{exc}; the nearest allowed is {name} = {hi:g} {unit}".rstrip()) from None
+        if not lo_open:
+            raise InputError(f"{exc}; the nearest allowed is {name} = {lo:g} {unit}".rstrip()) from None
+        raise
 
 
 def _vector(name: str, value, n: int) -> np.ndarray:
@@ -144,12 +184,14 @@ class ServeRequest:
 
     def __post_init__(self):
         a = aero.AeroParams.from_data()
-        object.__setattr__(self, "speed", check_range("ball speed", self.speed, 0.0, a.speed_max, "m/s",
-                                                      lo_open=True))
+        object.__setattr__(self, "speed", _bounded("ball speed", self.speed, 0.0, speed_max(), "m/s", lo_open=True,
+                                                   above_ok=True))
         w = _vector("ball spin", self.spin, 3)
         if np.linalg.norm(w) > a.spin_max:
             raise InputError(f"ball spin {np.linalg.norm(w) / RPM:.0f} rpm is above the largest accepted "
-                             f"{a.spin_max / RPM:.0f} rpm ({a.spin_max:g} rad/s, data/aero.toml limits.spin_max)")
+                             f"{a.spin_max / RPM:.0f} rpm ({a.spin_max:g} rad/s, data/aero.toml limits.spin_max; "
+                             f"allowed range [0, {a.spin_max / RPM:.0f}] rpm, the largest measured about "
+                             f"{load('serve').number('limits.spin_record', 'rpm', 0.0, 1e5):.0f} rpm)")
         object.__setattr__(self, "spin", w)
         object.__setattr__(self, "aim", _vector("aim point", self.aim, 2))
         if self.court not in COURTS:
@@ -164,7 +206,7 @@ class ServeRequest:
             raise InputError(f"model law must be one of {allowed_laws()}, got {self.law!r}")
         if self.T is not None:
             lo, hi = load("serve").array("request.T", "s", (2,), 0.0, 10.0)
-            object.__setattr__(self, "T", check_range("model T", self.T, lo, hi, "s"))
+            object.__setattr__(self, "T", _bounded("model T", self.T, lo, hi, "s"))
         if not self.kind:
             object.__setattr__(self, "kind", spin_kind(self.spin))
         if self.kind not in aero.SERVES:
@@ -204,8 +246,10 @@ class ServeRequest:
             if court not in COURTS:
                 raise InputError(f"aim court must be one of {COURTS}, got {court!r}")
             point = named_target(target, court)
-        subject = body.Player.subject()
-        player = body.Player(height=pl.get("height", subject.height), mass=pl.get("mass", subject.mass),
+        subject, bd = body.Player.subject(), load("body")
+        h, m = bd.array("player.height", "m", (2,), 0.5, 3.0), bd.array("player.mass", "kg", (2,), 10.0, 300.0)
+        player = body.Player(height=_bounded("player height", pl.get("height", subject.height), *h, "m"),
+                             mass=_bounded("player mass", pl.get("mass", subject.mass), *m, "kg"),
                              sex=pl.get("sex", "male"), hand=pl.get("hand", "right"))
         return cls(speed=_speed(ball["speed"]), spin=spin, aim=point, court=court, target=target,
                    contact=con.get("point"), player=player, chain=mod.get("chain", DEFAULT_CHAIN),
@@ -347,6 +391,8 @@ class Design:
     result: pipeline.ServeResult
     side: str
     timings: dict
+    #: The request's values beyond the recorded human range (:func:`request_warnings`).
+    warnings: tuple = ()
 
     @property
     def what(self) -> str:
@@ -443,6 +489,52 @@ def speed_limit(r0, speed, spin, aim, side: str, kind: str) -> float | None:
     return math.ceil(hi * 100.0) / 100.0
 
 
+def check_speed_limit(req: ServeRequest, r0, aim, side: str) -> None:
+    """Refuse a ball speed above :func:`speed_max` with the fastest speed that designs this serve:
+    the limit itself when its launch to ``aim`` clears the net, else the highest speed below it
+    that does (:func:`speed_limit`, bisection on the aim solver and the reference flight)."""
+    top = speed_max()
+    if req.speed <= top:
+        return
+    a, ball, court = aero.AeroParams.from_data(), aero.BallParams.from_data(), CourtParams.from_data()
+    fix = (math.floor(top * 100.0) / 100.0 if _clears(r0, top, req.spin, aim, a, ball, court, side)
+           else speed_limit(r0, top, req.spin, aim, side, "net"))
+    how = ("" if fix is None else f"; lower the speed to {fix:.2f} m/s ({fix / KMH:.1f} km/h)"
+           + ("" if fix == math.floor(top * 100.0) / 100.0 else ", the fastest that clears the net to this aim"))
+    raise InputError(f"{describe(req)}: ball speed {req.speed:.2f} m/s ({req.speed / KMH:.1f} km/h) is above the "
+                     f"fastest a request may ask, {top:g} m/s (data/serve.toml limits.speed_max; the fastest serve "
+                     f"on record is {load('serve').number('limits.speed_record_men', 'm/s'):g} m/s); allowed range "
+                     f"{_speed_range()}{how}")
+
+
+def request_warnings(req: ServeRequest) -> list:
+    """The request's values beyond the recorded human range (``data/serve.toml`` [limits]): designed,
+    with one sentence each (ball speed above the fastest serve on record of the player's sex, spin
+    above the largest measured, stature above the tallest professional, body mass outside the
+    professionals', a requested ``T`` outside the paper's 0.25-0.35 s of professional serves)."""
+    lim, out = load("serve"), []
+    sex = "men" if req.player.sex == "male" else "women"
+    rec = lim.number(f"limits.speed_record_{sex}", "m/s", 1.0, 200.0)
+    if req.speed > rec:
+        out.append(f"ball speed {req.speed:.2f} m/s ({req.speed / KMH:.1f} km/h) is above the fastest {sex}'s serve on "
+                   f"record, {rec:g} m/s ({rec / KMH:.0f} km/h): no measured serve to set the design beside")
+    rpm, spin_rec = float(np.linalg.norm(req.spin) / RPM), lim.number("limits.spin_record", "rpm", 0.0, 1e5)
+    if rpm > spin_rec:
+        out.append(f"ball spin {rpm:.0f} rpm is above the largest measured serve spin, about {spin_rec:.0f} rpm")
+    tall = lim.number("limits.stature_record", "m", 1.0, 3.0)
+    if req.player.height > tall:
+        out.append(f"player height {req.player.height:.2f} m is above the tallest professional players' {tall:.2f} m")
+    m_lo, m_hi = lim.array("limits.mass_recorded", "kg", (2,), 10.0, 300.0)
+    if not m_lo <= req.player.mass <= m_hi:
+        out.append(f"player mass {req.player.mass:.0f} kg is outside the professionals' {m_lo:.0f}-{m_hi:.0f} kg")
+    if req.T is not None:
+        w = load("laws")
+        t0, t1 = w.number("window.T_min", "s", 0.0, 10.0), w.number("window.T_max", "s", 0.0, 10.0)
+        if not t0 <= req.T <= t1:
+            out.append(f"model T {req.T:.3f} s is outside the {t0:g}-{t1:g} s reported for professional serves")
+    return out
+
+
 def solve_ball(req: ServeRequest, model, side: str) -> aero.ServeLaunch:
     """Ball stage: the launch of the request's speed and spin from the contact point to the aim
     (physics-mode aerodynamics, aimed at the bounce), judged against the box and the net."""
@@ -460,6 +552,7 @@ def solve_ball(req: ServeRequest, model, side: str) -> aero.ServeLaunch:
     if aim[1] <= r0[1]:
         raise InputError(f"{what}: the aim must lie toward the net from the contact point "
                          f"(aim y {aim[1]:.2f} m <= contact y {r0[1]:.2f} m)")
+    check_speed_limit(req, r0, aim, side)
     try:
         sol = aero.solve_aim(r0, req.speed, req.spin, aim, a.default_model, at=a.physics_aim_at, ball=ball, aero=a)
     except SolverError as exc:
@@ -492,6 +585,55 @@ def solve_ball(req: ServeRequest, model, side: str) -> aero.ServeLaunch:
                     f"to {sol.at} on {np.round(aim[:2], 3).tolist()} m"))
 
 
+#: Bisection steps of :func:`spin_fix` (the spin's scale on (0, 1], to about 1e-4).
+SPIN_BISECTIONS = 13
+
+
+def _spin_words(w) -> str:
+    """``"topspin 2500, sidespin 1200 rpm"`` (paper frame: topspin about -x, sidespin about +z), or
+    the spin vector in rpm when it has a component along y."""
+    w = np.asarray(w, dtype=float) / RPM
+    if abs(w[1]) < 0.5:
+        return f"topspin {-w[0]:.0f}, sidespin {w[2]:.0f} rpm"
+    return "spin_rpm " + ", ".join(f"{v:.0f}" for v in w) + " about x, y, z"
+
+
+def _spin_designs(req: ServeRequest, launch: aero.ServeLaunch, w) -> bool:
+    """Whether the spin ``w`` (rad/s) from the request's contact to its aim is a legal serve the
+    impact can give: the aim solved, the net cleared, rolling feasible and within the face-normal limit."""
+    a, ball, court = aero.AeroParams.from_data(), aero.BallParams.from_data(), CourtParams.from_data()
+    try:
+        sol = aero.solve_aim(launch.impact_point, req.speed, w, launch.aim, a.default_model, at=a.physics_aim_at,
+                             ball=ball, aero=a)
+        fl = aero.fly(launch.impact_point, sol.launch_velocity, w, a.default_model, ball=ball, court=court, aero=a)
+        side = frame_side(req.court, req.player)
+        if not judge_serve(fl, court, side).legal:
+            return False
+        rk = impact.racket_from_ball(sol.launch_velocity, w, impact.ImpactParams.from_data())
+    except ServelibError:
+        return False
+    lim = load("serve").number("request.unproducible_spin_fraction", "1", 0.0, 1.0)
+    return bool(rk.rolling_feasible) and float(rk.unproducible_fraction) <= lim
+
+
+def spin_fix(req: ServeRequest, launch: aero.ServeLaunch):
+    """The largest spin on the request's axis (rad/s, each component rounded toward zero to whole rpm)
+    that designs (:func:`_spin_designs`), by bisection on its scale; ``None`` when none does."""
+    w0 = np.asarray(req.spin, dtype=float)
+    lo, hi = 0.0, 1.0
+    if not _spin_designs(req, launch, 0.0 * w0):
+        return None
+    for _ in range(SPIN_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _spin_designs(req, launch, mid * w0) else (lo, mid)
+    for _ in range(SPIN_BISECTIONS):   # the printed whole-rpm spin must design too
+        w = np.trunc(lo * w0 / RPM) * RPM
+        if _spin_designs(req, launch, w):
+            return w
+        lo *= 0.99
+    return None
+
+
 def check_spin(req: ServeRequest, launch: aero.ServeLaunch) -> impact.RacketAtImpact:
     """Impact stage: refuse a spin the rolling impact model cannot produce (friction above ``mu``,
     or more than ``request.unproducible_spin_fraction`` of it about the face normal)."""
@@ -503,9 +645,12 @@ def check_spin(req: ServeRequest, launch: aero.ServeLaunch) -> impact.RacketAtIm
     rpm = float(np.linalg.norm(req.spin) / RPM)
     if not bool(rk.rolling_feasible):
         need = float(rk.friction_needed)
+        fix = spin_fix(req, launch)
+        how = ("lower the spin" if fix is None else
+               f"lower the spin to {float(np.linalg.norm(fix)) / RPM:.0f} rpm on the same axis "
+               f"({_spin_words(fix)})")
         raise InputError(f"{describe(req)}: a {rpm:.0f} rpm spin needs ball-string friction {need:.2f} > mu "
-                         f"{p.mu:g} (data/impact.toml friction.mu); lower the spin to about "
-                         f"{rpm * p.mu / need:.0f} rpm or raise the speed")
+                         f"{p.mu:g} (data/impact.toml friction.mu); {how} or raise the speed")
     lim = load("serve").number("request.unproducible_spin_fraction", "1", 0.0, 1.0)
     frac = float(rk.unproducible_fraction)
     if frac > lim:
@@ -586,7 +731,7 @@ def solve(req: ServeRequest, *, progress=None) -> Design:
                                           body=player_body)
     with pipeline._stage("inverse dynamics (Sec. 5)", timings, progress):
         res = pipeline.serve_result(launch, P, *swing, player_body, cfg)
-    return Design(request=req, result=res, side=side, timings=timings)
+    return Design(request=req, result=res, side=side, timings=timings, warnings=tuple(request_warnings(req)))
 
 
 def swing_outside_rom(r: pipeline.ServeResult) -> dict:
@@ -881,6 +1026,7 @@ def results(d: Design, provenance: dict | None = None) -> dict:
            "literature_comparison": literature_comparison(d),
            "plausibility": pl,
            "verdict": verdict(pl),
+           "warnings": list(d.warnings),
            "impact_posture_inputs": impact_posture_inputs(r),
            "serves": {d.request.name: entry}}
     if provenance is not None:

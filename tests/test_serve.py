@@ -241,7 +241,8 @@ BAD = {  # id: (request tables, substrings every message must contain)
     "out of range": ({"ball": {"speed": 12}, "aim": {"target": "T"}},
                      ["flat at 12 m/s", "out of range at this speed", "raise the speed to >="]),
     "friction": ({"ball": {"speed": 25, "topspin_rpm": 6000}, "aim": {"point": [-1, 17]}},
-                 ["6000 rpm spin needs ball-string friction", "> mu 0.4", "lower the spin to about"]),
+                 ["6000 rpm spin needs ball-string friction", "> mu 0.4", "lower the spin to",
+                  "rpm on the same axis (topspin"]),
     "spin about the face normal": ({"ball": {"speed": 45, "spin_rpm": 3000, "spin_axis": [0, 1, 0]},
                                     "aim": {"target": "T"}},
                                    ["of the 3000 rpm spin is about the racket-face normal", "limit 50%",
@@ -257,10 +258,22 @@ BAD = {  # id: (request tables, substrings every message must contain)
         ["from the contact (3.00, 1.20, 2.00) m", "no posture within the ranges of motion",
          "the head misses the contact by", "move the contact"]),
     "zero speed": ({"ball": {"speed": 0}}, ["ball speed = 0 m/s is outside the allowed range (0"]),
-    "speed too high": ({"ball": {"speed": 120}}, ["ball speed = 120 m/s is outside the allowed range (0.0, 100.0] m/s"]),
+    "speed too high": ({"ball": {"speed": 120}}, ["ball speed 120.00 m/s (432.0 km/h) is above the fastest a request may "
+                                                  "ask, 80 m/s", "allowed range (0, 80] m/s", "lower the speed to 80.00 m/s"]),
+    "speed above the record, into the net": (
+        {"ball": {"speed": 90}, "aim": {"target": "T"}, "contact": {"point": [3.2, 0.1, 2.2]}},
+        ["ball speed 90.00 m/s", "allowed range (0, 80] m/s", "lower the speed to", "the fastest that clears the net"]),
+    "NaN speed": ({"ball": {"speed": float("nan")}}, ["ball speed must be a finite number in the allowed range (0.0, 80.0] m/s"]),
+    "speed as a word": ({"ball": {"speed": "fast"}}, ["ball speed 'fast'", "allowed range (0, 80] m/s = (0, 288] km/h"]),
+    "height as a word": ({"ball": {"speed": 40}, "player": {"height": "tall"}},
+                         ["player height must be a number in the allowed range [1.4, 2.3] m, got 'tall'"]),
+    "infinite mass": ({"ball": {"speed": 40}, "player": {"mass": float("inf")}},
+                      ["player mass must be a finite number in the allowed range [40.0, 140.0] kg, got inf"]),
+    "T with its unit": ({"ball": {"speed": 40}, "model": {"T": "0.3 s"}},
+                        ["model T must be a number in the allowed range [0.15, 0.6] s, got '0.3 s'"]),
     "speed unit": ({"ball": {"speed": "60 mph"}}, ["ball speed '60 mph'", "km/h"]),
     "spin too high": ({"ball": {"speed": 40, "topspin_rpm": 12000}},
-                      ["ball spin 12000 rpm is above the largest accepted 9549 rpm"]),
+                      ["ball spin 12000 rpm is above the largest accepted 9549 rpm", "allowed range [0, 9549] rpm"]),
     "spin both ways": ({"ball": {"speed": 40, "spin_rpm": 2000, "topspin_rpm": 100}}, ["not both"]),
     "spin without axis": ({"ball": {"speed": 40, "spin_rpm": 2000}}, ["spin_rpm needs spin_axis"]),
     "zero spin axis": ({"ball": {"speed": 40, "spin_rpm": 2000, "spin_axis": [0, 0, 0]}},
@@ -287,11 +300,13 @@ BAD = {  # id: (request tables, substrings every message must contain)
     "unknown law": ({"ball": {"speed": 40}, "model": {"law": "fastest"}},
                     ["model law must be one of ('paper', 'min_jerk', 'effort', 'torque')", "'fastest'"]),
     "T too short": ({"ball": {"speed": 40}, "model": {"T": 0.05}},
-                    ["model T = 0.05 s is outside the allowed range [0.15, 0.6]"]),
+                    ["model T = 0.05 s is outside the allowed range [0.15, 0.6]", "the nearest allowed is model T = 0.15 s"]),
     "too tall": ({"ball": {"speed": 40}, "player": {"height": 2.6}},
-                 ["player height = 2.6 m is outside the allowed range [1.4, 2.3]"]),
+                 ["player height = 2.6 m is outside the allowed range [1.4, 2.3]",
+                  "the nearest allowed is player height = 2.3 m"]),
     "too light": ({"ball": {"speed": 40}, "player": {"mass": 20}},
-                  ["player mass = 20 kg is outside the allowed range [40.0, 140.0] kg"]),
+                  ["player mass = 20 kg is outside the allowed range [40.0, 140.0] kg",
+                   "the nearest allowed is player mass = 40 kg"]),
     "unknown sex": ({"ball": {"speed": 40}, "player": {"sex": "x"}}, ["player sex must be one of ('male', 'female')"]),
     "unknown hand": ({"ball": {"speed": 40}, "player": {"hand": "both"}},
                      ["player hand must be one of ('right', 'left')"]),
@@ -353,6 +368,68 @@ def test_suggested_speeds_fix_the_request():
     assert serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": low}, **far})).result.launch.judgement.legal
     with pytest.raises(ServelibError, match="out of range"):
         serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": low - 0.1}, **far}))
+
+
+def test_each_numeric_fix_designs():
+    """The fix each refusal names is applied and designs: the speed limit (and, into the net, the
+    fastest speed that clears it, 0.1 m/s above which the net is hit), the spin on the same axis
+    that the friction allows, the nearest allowed T, stature and mass."""
+    import re
+
+    def fix_of(tables):
+        with pytest.raises(ServelibError) as e:
+            serve.solve(serve.ServeRequest.from_dict(tables))
+        return str(e.value)
+
+    t = {"ball": {"speed": 90}, "aim": {"target": "T"}}
+    v = _speed_in(fix_of(t), "lower the speed to")
+    assert v == load("serve").number("limits.speed_max", "m/s")
+    assert serve.solve(serve.ServeRequest.from_dict({**t, "ball": {"speed": v}})).result.launch.judgement.legal
+    low = {"aim": {"target": "T"}, "contact": {"point": [3.2, 0.1, 2.2]}}
+    v = _speed_in(fix_of({"ball": {"speed": 90}, **low}), "lower the speed to")
+    assert v < 80.0
+    assert serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": v}, **low})).result.launch.judgement.legal
+    with pytest.raises(ServelibError, match="hits the net"):
+        serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": v + 0.1}, **low}))
+    spin = {"ball": {"speed": 25, "topspin_rpm": 6000, "sidespin_rpm": 1000}, "aim": {"point": [-1, 17]}}
+    m = re.search(r"lower the spin to ([0-9]+) rpm on the same axis \(topspin ([0-9]+), sidespin ([0-9]+) rpm\)",
+                  fix_of(spin))
+    top, side = float(m.group(2)), float(m.group(3))
+    assert top / side == pytest.approx(6.0, rel=1e-3) and np.hypot(top, side) == pytest.approx(float(m.group(1)), abs=1)
+    d = serve.solve(serve.ServeRequest.from_dict({**spin, "ball": {"speed": 25, "topspin_rpm": top, "sidespin_rpm": side}}))
+    assert d.result.launch.judgement.legal
+    for table, key, bad in (("model", "T", 0.05), ("player", "height", 2.6), ("player", "mass", 20)):
+        req = {"ball": {"speed": 45}, "aim": {"target": "T"}, table: {key: bad}}
+        with pytest.raises(InputError) as e:
+            serve.ServeRequest.from_dict(req)
+        good = float(re.search(r"the nearest allowed is \S+ \S+ = ([0-9.]+)", str(e.value)).group(1))
+        assert serve.solve(serve.ServeRequest.from_dict({**req, table: {key: good}})).result.launch.judgement.legal
+
+
+def test_beyond_the_records_designs_with_warnings(tmp_path, capsys):
+    """Beyond the recorded range and inside the physical limits: designed, each value named in a
+    warning on stderr and in results.json (the records read here with tomllib)."""
+    import tomllib
+
+    from servelib.params import data_dir
+
+    lim = tomllib.loads((data_dir() / "serve.toml").read_text())["limits"]
+    f = tmp_path / "req.toml"
+    f.write_text('[ball]\nspeed = 65\n[aim]\ntarget = "wide"\n[player]\nheight = 2.2\nmass = 115\nsex = "female"\n'
+                 "[model]\nT = 0.4\n", encoding="utf-8")
+    out = tmp_path / "out"
+    assert cli.main(["serve", str(f), "--out", str(out), "--no-figures", "--no-recording"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 4 and all(e.startswith("servelib: warning: ") for e in err), err
+    assert f"fastest women's serve on record, {lim['speed_record_women']['value']:g} m/s" in err[0]
+    assert f"tallest professional players' {lim['stature_record']['value']:.2f} m" in err[1]
+    lo, hi = lim["mass_recorded"]["value"]
+    assert f"115 kg is outside the professionals' {lo:.0f}-{hi:.0f} kg" in err[2]
+    assert "model T 0.400 s is outside the 0.25-0.35 s" in err[3]
+    res = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    assert res["warnings"] == [e.removeprefix("servelib: warning: ") for e in err]
+    quiet = serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": 60}, "aim": {"target": "wide"}}))
+    assert quiet.warnings == ()
 
 
 def test_at_least_twenty_impossible_requests():
