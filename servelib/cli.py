@@ -105,6 +105,10 @@ def _serve_parser(sub) -> None:
     v.add_argument("--aim", type=float, nargs=2, metavar=("X", "Y"), help="aim point (m, fixed court frame)")
     v.add_argument("--contact", type=float, nargs=3, metavar=("X", "Y", "Z"),
                    help="contact point (m, fixed court frame; default: from stature)")
+    v.add_argument("--contact-offset", dest="contact_offset", type=float, nargs=3, metavar=("DX", "DY", "Z"),
+                   help="contact point from where the server stands (m: toward the dominant side, toward the net, up)")
+    v.add_argument("--stance", type=float,
+                   help="where the server stands: m from the centre mark along the baseline (default 3.0)")
     v.add_argument("--height", type=float, help="player stature (m)")
     v.add_argument("--mass", type=float, help="player body mass (kg)")
     v.add_argument("--sex", help="male or female (de Leva 1996 table)")

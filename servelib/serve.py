@@ -57,7 +57,8 @@ KMH = 1.0 / 3.6  # m/s per km/h
 SCHEMA = {
     "ball": ("speed", "spin_rpm", "spin_axis", "topspin_rpm", "sidespin_rpm"),
     "aim": ("target", "court", "point"),
-    "contact": ("point",),
+    "contact": ("point", "offset"),
+    "stance": ("offset",),
     "player": ("height", "mass", "sex", "hand"),
     "model": ("chain", "law", "T"),
     "label": ("name", "kind"),
@@ -158,7 +159,15 @@ class ServeRequest:
         The named target (``wide``/``body``/``T`` or ``"point"``) and the court (``deuce``/``ad``)
         the server stands on.
     contact : ndarray (3,) or None
-        Contact point, m, fixed court frame; ``None``: from stature (:func:`servelib.body.contact_point`).
+        Contact point, m, fixed court frame; ``None``: ``contact_offset`` from the stance, or from
+        stature (:func:`servelib.body.contact_point`).
+    contact_offset : ndarray (3,) or None
+        Contact point relative to where the server stands (the body frame's origin, the ground point
+        below the hip), m: ``x`` toward the server's dominant side, ``y`` toward the net, ``z`` up.
+    stance : float or None
+        Where the server stands: the distance from the centre mark along the baseline, m, on the
+        ``court``'s half (``[0, singles half width]``, ``data/court.toml``); ``None``: the chain's
+        ``frames.server_position`` (3.0 m, ``data/kinematics.toml``).
     player : servelib.body.Player
     chain, law : str
         Chain model (:data:`CHAINS`) and trajectory law (:func:`allowed_laws`).
@@ -175,6 +184,8 @@ class ServeRequest:
     court: str = "deuce"
     target: str = "point"
     contact: np.ndarray | None = None
+    contact_offset: np.ndarray | None = None
+    stance: float | None = None
     player: body.Player = field(default_factory=body.Player.subject)
     chain: str = DEFAULT_CHAIN
     law: str = "paper"
@@ -198,6 +209,13 @@ class ServeRequest:
             raise InputError(f"aim court must be one of {COURTS}, got {self.court!r}")
         if self.contact is not None:
             object.__setattr__(self, "contact", _vector("contact point", self.contact, 3))
+        if self.contact_offset is not None:
+            if self.contact is not None:
+                raise InputError("give contact.point (court frame) or contact.offset (from the stance), not both")
+            object.__setattr__(self, "contact_offset", _vector("contact offset", self.contact_offset, 3))
+        if self.stance is not None:
+            half = CourtParams.from_data().singles_half_width
+            object.__setattr__(self, "stance", _bounded("stance offset", self.stance, 0.0, half, "m"))
         if not isinstance(self.player, body.Player):
             raise InputError(f"player must be a servelib.body.Player, got {type(self.player).__name__}")
         if not isinstance(self.chain, str) or self.chain not in allowed_chains():
@@ -252,7 +270,8 @@ class ServeRequest:
                              mass=_bounded("player mass", pl.get("mass", subject.mass), *m, "kg"),
                              sex=pl.get("sex", "male"), hand=pl.get("hand", "right"))
         return cls(speed=_speed(ball["speed"]), spin=spin, aim=point, court=court, target=target,
-                   contact=con.get("point"), player=player, chain=mod.get("chain", DEFAULT_CHAIN),
+                   contact=con.get("point"), contact_offset=con.get("offset"),
+                   stance=d.get("stance", {}).get("offset"), player=player, chain=mod.get("chain", DEFAULT_CHAIN),
                    law=mod.get("law", "paper"), T=mod.get("T"), name=lab.get("name", "serve"),
                    kind=lab.get("kind", ""))
 
@@ -279,7 +298,8 @@ class ServeRequest:
         flags = {("ball", "speed"): "speed", ("ball", "spin_rpm"): "spin_rpm", ("ball", "spin_axis"): "spin_axis",
                  ("ball", "topspin_rpm"): "topspin", ("ball", "sidespin_rpm"): "sidespin",
                  ("aim", "target"): "target", ("aim", "court"): "court", ("aim", "point"): "aim",
-                 ("contact", "point"): "contact", ("player", "height"): "height", ("player", "mass"): "mass",
+                 ("contact", "point"): "contact", ("contact", "offset"): "contact_offset",
+                 ("stance", "offset"): "stance", ("player", "height"): "height", ("player", "mass"): "mass",
                  ("player", "sex"): "sex", ("player", "hand"): "hand", ("model", "chain"): "chain",
                  ("model", "law"): "law", ("model", "T"): "T", ("label", "name"): "name",
                  ("label", "kind"): "kind"}
@@ -292,6 +312,10 @@ class ServeRequest:
                 raise InputError(f"request: [{t}] must be a table")
             if (t, k) == ("aim", "point"):
                 tab.pop("target", None)
+            if (t, k) == ("contact", "point"):
+                tab.pop("offset", None)
+            if (t, k) == ("contact", "offset"):
+                tab.pop("point", None)
             if (t, k) == ("aim", "target"):
                 tab.pop("point", None)
             if k in ("spin_rpm", "spin_axis"):
@@ -309,6 +333,8 @@ class ServeRequest:
                 "spin_rpm": float(np.linalg.norm(self.spin) / RPM), "aim_point": self.aim.tolist(),
                 "target": self.target, "court": self.court,
                 "contact": None if self.contact is None else self.contact.tolist(),
+                "contact_offset": None if self.contact_offset is None else self.contact_offset.tolist(),
+                "stance": self.stance,
                 "player": self.player.as_dict(), "chain": self.chain, "law": self.law,
                 "T": self.T, "name": self.name, "kind": self.kind}
 
@@ -405,13 +431,28 @@ def describe(req: ServeRequest) -> str:
 
 
 def chain_for(req: ServeRequest):
-    """The player's chain (paper frame) standing on the request's court, and its side there."""
+    """The player's chain (paper frame) standing on the request's court (at ``req.stance`` from
+    the centre mark when given), and its side there."""
     side = frame_side(req.court, req.player)
     model = body.player_model(req.player, chain=None if req.chain == DEFAULT_CHAIN else req.chain)
-    sx = model.server_position_C[0]
-    if (side == "deuce") != (sx > 0):  # the server stands on the other half
-        model = dataclasses.replace(model, server_position_C=_ro(model.server_position_C * np.array([-1.0, 1, 1])))
+    pos = np.array(model.server_position_C, dtype=float)
+    if req.stance is not None:
+        pos[0] = req.stance
+    pos[0] = abs(pos[0]) if side == "deuce" else -abs(pos[0])  # the deuce half is x > 0 in the paper frame
+    if not np.array_equal(pos, model.server_position_C):
+        model = dataclasses.replace(model, server_position_C=_ro(pos))
     return model, side
+
+
+def contact_of(req: ServeRequest, model) -> np.ndarray:
+    """The contact point (m, paper frame) of ``req`` for the chain ``model`` standing where
+    :func:`chain_for` puts it: the request's court point, its offset from the stance, or the
+    stature's (:func:`servelib.body.contact_point`)."""
+    if req.contact is not None:
+        return to_paper_frame(req.contact, req.player)
+    if req.contact_offset is not None:
+        return np.asarray(model.server_position_C, dtype=float) + req.contact_offset
+    return body.contact_point(req.player, model)
 
 
 def _ro(a):
@@ -541,10 +582,9 @@ def solve_ball(req: ServeRequest, model, side: str) -> aero.ServeLaunch:
     a = aero.AeroParams.from_data()
     court = CourtParams.from_data()
     check_aim_in_box(req, side, court)
-    r0 = (body.contact_point(req.player, model) if req.contact is None
-          else to_paper_frame(req.contact, req.player))
+    r0 = contact_of(req, model)
     ball = aero.BallParams.from_data()
-    if req.contact is not None and not r0[2] > ball.radius:
+    if (req.contact is not None or req.contact_offset is not None) and not r0[2] > ball.radius:
         raise InputError(f"contact point z = {r0[2]:g} m must be above the ball radius {ball.radius:g} m "
                          "(the ball is struck in the air)")
     aim = np.array([*to_paper_frame(req.aim, req.player), 0.0])
@@ -674,7 +714,7 @@ def check_reach(req: ServeRequest, model, r_B, params: ik.IKParams) -> None:
     if r_B[2] > hi:
         raise InputError(f"contact height {r_B[2]:.2f} m is {r_B[2] - hi:.2f} m beyond the reach of a "
                          f"{p.height:.2f} m player (at most {hi:.2f} m with the hip at its highest "
-                         f"{params.hip_upper:.2f} m); lower the contact to <= {hi:.2f} m or give a taller player")
+                         f"{params.hip_upper:.2f} m); lower the contact or give a taller player")
     if r_B[2] < lo:
         raise InputError(f"contact height {r_B[2]:.2f} m is below the lowest reach {lo:.2f} m; raise it")
 
@@ -713,6 +753,65 @@ def solve_posture(req: ServeRequest, model, launch: aero.ServeLaunch, params: ik
                           "move the contact over the hitting shoulder, or change the aim or spin") from exc
 
 
+#: Bisection steps of :func:`contact_fix` (the way from the stature's contact, to 1/256 of it: a few
+#: millimetres, below the centimetre the fix is printed at; each failing step is a failed IK solve).
+CONTACT_BISECTIONS = 8
+
+
+def _contact_designs(req: ServeRequest) -> bool:
+    """Whether ``req`` passes the ball, impact and impact-posture stages of :func:`solve`."""
+    try:
+        model, side = chain_for(req)
+        launch = solve_ball(req, model, side)
+        check_spin(req, launch)
+        solve_posture(req, model, launch, ik_params_for(req.player, model))
+    except ServelibError:
+        return False
+    return True
+
+
+def _with_contact(req: ServeRequest, r0_paper, model) -> ServeRequest:
+    """``req`` with its contact moved to ``r0_paper`` (m, paper frame), given as the request gave it
+    (a court point or an offset from the stance), rounded to the centimetre."""
+    if req.contact_offset is not None:
+        off = np.round(np.asarray(r0_paper) - model.server_position_C, 2)
+        return dataclasses.replace(req, contact_offset=off)
+    return dataclasses.replace(req, contact=np.round(to_paper_frame(r0_paper, req.player), 2))
+
+
+def contact_fix(req: ServeRequest) -> str | None:
+    """A verified way out of a contact the chain cannot reach (:func:`_contact_designs`): the stance
+    that puts the hitting shoulder over a court-frame contact (when inside the singles half), else the
+    contact nearest the request on the straight way to the stature's contact
+    (:func:`servelib.body.contact_point`), by bisection; ``None`` when neither designs."""
+    model, side = chain_for(req)
+    r = contact_of(req, model)
+    half = CourtParams.from_data().singles_half_width
+    if req.contact is not None:
+        x = r[0] - model.lengths["clavicle"]   # the body origin below the hitting shoulder, paper frame
+        stance = round(abs(x), 2)
+        if (x > 0) == (side == "deuce") and stance <= half:
+            if _contact_designs(dataclasses.replace(req, stance=stance)):
+                return f"or stand at stance offset {stance:.2f} m from the centre mark (the hitting shoulder under it)"
+    c0 = body.contact_point(req.player, model)
+    if not _contact_designs(_with_contact(req, c0, model)):
+        return None
+    lo, hi = 0.0, 1.0
+    for _ in range(CONTACT_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _contact_designs(_with_contact(req, c0 + mid * (r - c0), model)) else (lo, mid)
+    for _ in range(CONTACT_BISECTIONS):   # the printed, rounded contact must design too
+        fixed = _with_contact(req, c0 + lo * (r - c0), model)
+        if _contact_designs(fixed):
+            break
+        lo *= 0.9
+    else:
+        return None
+    which = ("contact offset", fixed.contact_offset) if req.contact_offset is not None else ("contact", fixed.contact)
+    return (f"the {which[0]} {_fmt_point(which[1])} m designs (the closest to the request on the straight way to "
+            "the stature's contact)")
+
+
 def solve(req: ServeRequest, *, progress=None) -> Design:
     """Run the stages for ``req`` (module docstring); raises :class:`InputError` /
     :class:`SolverError` with one line naming the input, the margin and the fix."""
@@ -723,7 +822,13 @@ def solve(req: ServeRequest, *, progress=None) -> Design:
         launch = solve_ball(req, model, side)
     with pipeline._stage("impact model and IK (Sec. 2)", timings, progress):
         check_spin(req, launch)
-        P = solve_posture(req, model, launch, ik_params_for(req.player, model))
+        try:
+            P = solve_posture(req, model, launch, ik_params_for(req.player, model))
+        except ServelibError as exc:
+            fix = contact_fix(req) if req.contact is not None or req.contact_offset is not None else None
+            if fix is None:
+                raise
+            raise type(exc)(f"{exc}; {fix}") from exc
     player_body = body.player_body(req.player, P.model)
     with pipeline._stage("trajectory (Sec. 4)", timings, progress):
         swing = pipeline.plan_serve_swing(P, trajectory.TrajectoryParams.for_model(P.model, sex=req.player.sex),

@@ -249,14 +249,23 @@ BAD = {  # id: (request tables, substrings every message must contain)
                                     "turn the spin axis"]),
     "contact too high": ({"ball": {"speed": 45}, "aim": {"target": "T"}, "contact": {"point": [3.2, 0.1, 4.0]},
                           "player": {"height": 1.75}},
-                         ["contact height 4.00 m", "beyond the reach of a 1.75 m player", "lower the contact to <="]),
+                         ["contact height 4.00 m", "beyond the reach of a 1.75 m player", "lower the contact",
+                          "m designs (the closest to the request"]),
+    "contact beside the centre mark from the default stance": (
+        {"ball": {"speed": 45}, "aim": {"target": "T"}, "contact": {"point": [0.7, 0.1, 2.78]}},
+        ["0.51 m beyond the 1.79 m reach", "or stand at stance offset 0.50 m from the centre mark"]),
+    "stance beyond the sideline": ({"ball": {"speed": 45}, "stance": {"offset": 5.0}},
+                                   ["stance offset = 5 m is outside the allowed range [0.0, 4.115] m",
+                                    "the nearest allowed is stance offset = 4.115 m"]),
+    "contact point and offset": ({"ball": {"speed": 45}, "contact": {"point": [3.2, 0.1, 2.78], "offset": [0.2, 0.1, 2.78]}},
+                                 ["give contact.point (court frame) or contact.offset (from the stance), not both"]),
     "contact too far out": ({"ball": {"speed": 45}, "aim": {"target": "T"}, "contact": {"point": [5.5, 0.1, 2.5]}},
                             ["contact point (5.50, 0.10, 2.50) m", "beyond the 1.79 m reach",
-                             "move it over the hitting shoulder"]),
+                             "move it over the hitting shoulder", "m designs (the closest to the request"]),
     "posture outside the ranges of motion": (
         {"ball": {"speed": 45}, "aim": {"target": "T"}, "contact": {"point": [3.0, 1.2, 2.0]}},
         ["from the contact (3.00, 1.20, 2.00) m", "no posture within the ranges of motion",
-         "the head misses the contact by", "move the contact"]),
+         "the head misses the contact by", "move the contact", "m designs (the closest to the request"]),
     "zero speed": ({"ball": {"speed": 0}}, ["ball speed = 0 m/s is outside the allowed range (0"]),
     "speed too high": ({"ball": {"speed": 120}}, ["ball speed 120.00 m/s (432.0 km/h) is above the fastest a request may "
                                                   "ask, 80 m/s", "allowed range (0, 80] m/s", "lower the speed to 80.00 m/s"]),
@@ -404,6 +413,77 @@ def test_each_numeric_fix_designs():
             serve.ServeRequest.from_dict(req)
         good = float(re.search(r"the nearest allowed is \S+ \S+ = ([0-9.]+)", str(e.value)).group(1))
         assert serve.solve(serve.ServeRequest.from_dict({**req, table: {key: good}})).result.launch.judgement.legal
+
+
+def test_contact_fixes_design():
+    """The contact a refusal names designs: the stance that puts the hitting shoulder under a contact
+    beside the centre mark, and the contacts found on the way to the stature's (too high, too far
+    out, outside the ranges of motion, an offset too high)."""
+    import re
+
+    cases = [({"contact": {"point": [0.7, 0.1, 2.78]}}, None),
+             ({"contact": {"point": [3.2, 0.1, 4.0]}, "player": {"height": 1.75}}, "point"),
+             ({"contact": {"point": [5.5, 0.1, 2.5]}}, "point"),
+             ({"contact": {"offset": [0.2, 0.1, 3.9]}}, "offset")]
+    for extra, key in cases:
+        tables = {"ball": {"speed": 45}, "aim": {"target": "T"}, **extra}
+        with pytest.raises(ServelibError) as e:
+            serve.solve(serve.ServeRequest.from_dict(tables))
+        msg = str(e.value)
+        if key is None:
+            fixed = {**tables, "stance": {"offset": float(re.search(r"stand at stance offset ([0-9.]+) m", msg).group(1))}}
+        else:
+            m = re.search(r"the contact(?: offset)? \(([-0-9.]+), ([-0-9.]+), ([-0-9.]+)\) m designs", msg)
+            fixed = {**tables, "contact": {key: [float(v) for v in m.groups()]}}
+        d = serve.solve(serve.ServeRequest.from_dict(fixed))
+        assert d.result.launch.judgement.legal, msg
+
+
+def test_the_stance_moves_the_server_and_the_reach():
+    """From 3.0 m (the chain's frames.server_position) the design is today's, bit for bit; from
+    beside the centre mark a T serve with the contact over the hitting shoulder lands in the box
+    (data/court.toml read with tomllib), for a right-hander on the deuce court and a left-hander on
+    the ad court, each standing on the court's half; the reach is checked from the stance."""
+    import tomllib
+
+    from servelib.params import data_dir
+
+    base = {"ball": {"speed": 50}, "aim": {"target": "T"}}
+    a = serve.solve(serve.ServeRequest.from_dict(base))
+    b = serve.solve(serve.ServeRequest.from_dict({**base, "stance": {"offset": 3.0}}))
+    assert np.array_equal(a.result.q, b.result.q) and np.array_equal(a.result.torques.tau, b.result.torques.tau)
+    assert np.array_equal(a.result.launch.launch_velocity, b.result.launch.launch_velocity)
+    c = tomllib.loads((data_dir() / "court.toml").read_text())
+    half, box_y, net_y = ([v["value"] for k, v in _flat(c).items() if k.endswith(name)][0]
+                          for name in ("singles_half_width", "service_line_y", "net_y"))
+    for court, hand, sx in (("deuce", "right", 1.0), ("ad", "left", -1.0)):
+        req = {"ball": {"speed": 50}, "aim": {"point": [-sx * 0.3, box_y - 0.3], "court": court},
+               "stance": {"offset": 0.3}, "player": {"hand": hand}, "contact": {"point": [sx * 0.5, 0.1, 2.78]}}
+        d = serve.solve(serve.ServeRequest.from_dict(req))
+        assert d.result.model.server_position_C[0] == pytest.approx(0.3)   # paper frame: the deuce half
+        bx, by = serve.to_paper_frame(d.result.launch.flight.bounce_point[:2], d.request.player)   # court frame
+        assert net_y < by <= box_y and 0.0 <= -sx * bx <= half
+        assert by == pytest.approx(box_y - 0.3, abs=1e-3)
+    with pytest.raises(InputError, match="beyond the 1.79 m reach"):
+        serve.solve(serve.ServeRequest.from_dict({**base, "stance": {"offset": 0.4}, "contact": {"point": [3.2, 0.1, 2.78]}}))
+    args = cli.build_parser().parse_args(["serve", "--out", "x", "--speed", "50", "--target", "T", "--stance", "0.4",
+                                          "--contact", "0.7", "0.1", "2.78"])
+    d = serve.solve(serve.ServeRequest.from_args(args))
+    assert d.request.stance == 0.4 and d.result.launch.judgement.legal
+    args = cli.build_parser().parse_args(["serve", "--out", "x", "--speed", "50", "--stance", "0.4",
+                                          "--contact-offset", "0.3", "0.1", "2.78"])
+    d = serve.solve(serve.ServeRequest.from_args(args))
+    np.testing.assert_allclose(d.result.launch.impact_point, [0.7, 0.1, 2.78], atol=1e-12)   # paper frame
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and "value" not in v:
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
 
 
 def test_beyond_the_records_designs_with_warnings(tmp_path, capsys):
