@@ -57,7 +57,8 @@ KMH = 1.0 / 3.6  # m/s per km/h
 SCHEMA = {
     "ball": ("speed", "spin_rpm", "spin_axis", "topspin_rpm", "sidespin_rpm"),
     "aim": ("target", "court", "point"),
-    "contact": ("point",),
+    "contact": ("point", "offset"),
+    "stance": ("offset",),
     "player": ("height", "mass", "sex", "hand"),
     "model": ("chain", "law", "T"),
     "label": ("name", "kind"),
@@ -74,21 +75,61 @@ def allowed_laws() -> tuple:
     return LAWS
 
 
+def speed_max() -> float:
+    """The fastest ball speed a request may ask for, m/s (``data/serve.toml`` limits.speed_max)."""
+    return load("serve").number("limits.speed_max", "m/s", 1.0, aero.AeroParams.from_data().speed_max)
+
+
+def _speed_range() -> str:
+    v = speed_max()
+    return f"(0, {v:g}] m/s = (0, {v / KMH:.0f}] km/h"
+
+
 def _speed(value) -> float:
     """A speed in m/s from a number (m/s) or a string ``"<number> m/s"`` / ``"<number> km/h"``."""
     if isinstance(value, str):
         m = re.fullmatch(r"\s*([-+0-9.eE]+)\s*(m/s|km/h|kmh|kph)?\s*", value)
-        if not m:
+        v = None
+        if m:
+            try:
+                v = float(m.group(1))
+            except ValueError:
+                v = None
+        if v is None or not math.isfinite(v):
             raise InputError(f"ball speed {value!r} must be a number in m/s or '<number> m/s' / "
-                             "'<number> km/h'")
-        try:
-            v = float(m.group(1))
-        except ValueError as exc:
-            raise InputError(f"ball speed {value!r} must be a number in m/s or km/h") from exc
+                             f"'<number> km/h' in the allowed range {_speed_range()}")
         return v * (KMH if m.group(2) in ("km/h", "kmh", "kph") else 1.0)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"ball speed must be a number (m/s) or a string with km/h, got {value!r}")
+        raise InputError(f"ball speed must be a number (m/s) or a string with km/h in the allowed range "
+                         f"{_speed_range()}, got {value!r}")
     return float(value)
+
+
+def _bounded(name: str, value, lo: float, hi: float, unit: str, *, lo_open: bool = False,
+             above_ok: bool = False) -> float:
+    """``value`` as a float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``), else an
+    :class:`InputError` naming ``name``, the allowed range and, for a number outside it, the nearest
+    allowed value (``lo`` itself excluded when open: then no nearest is named). ``above_ok``: a
+    finite value above ``hi`` is returned (a later stage refuses it with a fix of its own)."""
+    rng = f"{'(' if lo_open else '['}{lo}, {hi}] {unit}".rstrip()
+    try:
+        v = float(value) if not isinstance(value, (str, bytes, bool)) else math.nan
+    except (TypeError, ValueError):
+        v = math.nan
+    if not math.isfinite(v):
+        what = "a number" if isinstance(value, (str, bytes, bool)) or not isinstance(value, (int, float)) else \
+            "a finite number"
+        raise InputError(f"{name} must be {what} in the allowed range {rng}, got {value!r}")
+    if above_ok and v > hi:
+        return v
+    try:
+        return check_range(name, v, lo, hi, unit, lo_open=lo_open)
+    except InputError as exc:
+        if v > hi:
+            raise InputError(f"{exc}; the nearest allowed is {name} = {hi:g} {unit}".rstrip()) from None
+        if not lo_open:
+            raise InputError(f"{exc}; the nearest allowed is {name} = {lo:g} {unit}".rstrip()) from None
+        raise
 
 
 def _vector(name: str, value, n: int) -> np.ndarray:
@@ -118,7 +159,15 @@ class ServeRequest:
         The named target (``wide``/``body``/``T`` or ``"point"``) and the court (``deuce``/``ad``)
         the server stands on.
     contact : ndarray (3,) or None
-        Contact point, m, fixed court frame; ``None``: from stature (:func:`servelib.body.contact_point`).
+        Contact point, m, fixed court frame; ``None``: ``contact_offset`` from the stance, or from
+        stature (:func:`servelib.body.contact_point`).
+    contact_offset : ndarray (3,) or None
+        Contact point relative to where the server stands (the body frame's origin, the ground point
+        below the hip), m: ``x`` toward the server's dominant side, ``y`` toward the net, ``z`` up.
+    stance : float or None
+        Where the server stands: the distance from the centre mark along the baseline, m, on the
+        ``court``'s half (``[0, singles half width]``, ``data/court.toml``); ``None``: the chain's
+        ``frames.server_position`` (3.0 m, ``data/kinematics.toml``).
     player : servelib.body.Player
     chain, law : str
         Chain model (:data:`CHAINS`) and trajectory law (:func:`allowed_laws`).
@@ -135,6 +184,8 @@ class ServeRequest:
     court: str = "deuce"
     target: str = "point"
     contact: np.ndarray | None = None
+    contact_offset: np.ndarray | None = None
+    stance: float | None = None
     player: body.Player = field(default_factory=body.Player.subject)
     chain: str = DEFAULT_CHAIN
     law: str = "paper"
@@ -144,18 +195,27 @@ class ServeRequest:
 
     def __post_init__(self):
         a = aero.AeroParams.from_data()
-        object.__setattr__(self, "speed", check_range("ball speed", self.speed, 0.0, a.speed_max, "m/s",
-                                                      lo_open=True))
+        object.__setattr__(self, "speed", _bounded("ball speed", self.speed, 0.0, speed_max(), "m/s", lo_open=True,
+                                                   above_ok=True))
         w = _vector("ball spin", self.spin, 3)
         if np.linalg.norm(w) > a.spin_max:
             raise InputError(f"ball spin {np.linalg.norm(w) / RPM:.0f} rpm is above the largest accepted "
-                             f"{a.spin_max / RPM:.0f} rpm ({a.spin_max:g} rad/s, data/aero.toml limits.spin_max)")
+                             f"{a.spin_max / RPM:.0f} rpm ({a.spin_max:g} rad/s, data/aero.toml limits.spin_max; "
+                             f"allowed range [0, {a.spin_max / RPM:.0f}] rpm, the largest measured about "
+                             f"{load('serve').number('limits.spin_record', 'rpm', 0.0, 1e5):.0f} rpm)")
         object.__setattr__(self, "spin", w)
         object.__setattr__(self, "aim", _vector("aim point", self.aim, 2))
         if self.court not in COURTS:
             raise InputError(f"aim court must be one of {COURTS}, got {self.court!r}")
         if self.contact is not None:
             object.__setattr__(self, "contact", _vector("contact point", self.contact, 3))
+        if self.contact_offset is not None:
+            if self.contact is not None:
+                raise InputError("give contact.point (court frame) or contact.offset (from the stance), not both")
+            object.__setattr__(self, "contact_offset", _vector("contact offset", self.contact_offset, 3))
+        if self.stance is not None:
+            half = CourtParams.from_data().singles_half_width
+            object.__setattr__(self, "stance", _bounded("stance offset", self.stance, 0.0, half, "m"))
         if not isinstance(self.player, body.Player):
             raise InputError(f"player must be a servelib.body.Player, got {type(self.player).__name__}")
         if not isinstance(self.chain, str) or self.chain not in allowed_chains():
@@ -164,7 +224,7 @@ class ServeRequest:
             raise InputError(f"model law must be one of {allowed_laws()}, got {self.law!r}")
         if self.T is not None:
             lo, hi = load("serve").array("request.T", "s", (2,), 0.0, 10.0)
-            object.__setattr__(self, "T", check_range("model T", self.T, lo, hi, "s"))
+            object.__setattr__(self, "T", _bounded("model T", self.T, lo, hi, "s"))
         if not self.kind:
             object.__setattr__(self, "kind", spin_kind(self.spin))
         if self.kind not in aero.SERVES:
@@ -204,11 +264,14 @@ class ServeRequest:
             if court not in COURTS:
                 raise InputError(f"aim court must be one of {COURTS}, got {court!r}")
             point = named_target(target, court)
-        subject = body.Player.subject()
-        player = body.Player(height=pl.get("height", subject.height), mass=pl.get("mass", subject.mass),
+        subject, bd = body.Player.subject(), load("body")
+        h, m = bd.array("player.height", "m", (2,), 0.5, 3.0), bd.array("player.mass", "kg", (2,), 10.0, 300.0)
+        player = body.Player(height=_bounded("player height", pl.get("height", subject.height), *h, "m"),
+                             mass=_bounded("player mass", pl.get("mass", subject.mass), *m, "kg"),
                              sex=pl.get("sex", "male"), hand=pl.get("hand", "right"))
         return cls(speed=_speed(ball["speed"]), spin=spin, aim=point, court=court, target=target,
-                   contact=con.get("point"), player=player, chain=mod.get("chain", DEFAULT_CHAIN),
+                   contact=con.get("point"), contact_offset=con.get("offset"),
+                   stance=d.get("stance", {}).get("offset"), player=player, chain=mod.get("chain", DEFAULT_CHAIN),
                    law=mod.get("law", "paper"), T=mod.get("T"), name=lab.get("name", "serve"),
                    kind=lab.get("kind", ""))
 
@@ -235,7 +298,8 @@ class ServeRequest:
         flags = {("ball", "speed"): "speed", ("ball", "spin_rpm"): "spin_rpm", ("ball", "spin_axis"): "spin_axis",
                  ("ball", "topspin_rpm"): "topspin", ("ball", "sidespin_rpm"): "sidespin",
                  ("aim", "target"): "target", ("aim", "court"): "court", ("aim", "point"): "aim",
-                 ("contact", "point"): "contact", ("player", "height"): "height", ("player", "mass"): "mass",
+                 ("contact", "point"): "contact", ("contact", "offset"): "contact_offset",
+                 ("stance", "offset"): "stance", ("player", "height"): "height", ("player", "mass"): "mass",
                  ("player", "sex"): "sex", ("player", "hand"): "hand", ("model", "chain"): "chain",
                  ("model", "law"): "law", ("model", "T"): "T", ("label", "name"): "name",
                  ("label", "kind"): "kind"}
@@ -248,6 +312,10 @@ class ServeRequest:
                 raise InputError(f"request: [{t}] must be a table")
             if (t, k) == ("aim", "point"):
                 tab.pop("target", None)
+            if (t, k) == ("contact", "point"):
+                tab.pop("offset", None)
+            if (t, k) == ("contact", "offset"):
+                tab.pop("point", None)
             if (t, k) == ("aim", "target"):
                 tab.pop("point", None)
             if k in ("spin_rpm", "spin_axis"):
@@ -265,6 +333,8 @@ class ServeRequest:
                 "spin_rpm": float(np.linalg.norm(self.spin) / RPM), "aim_point": self.aim.tolist(),
                 "target": self.target, "court": self.court,
                 "contact": None if self.contact is None else self.contact.tolist(),
+                "contact_offset": None if self.contact_offset is None else self.contact_offset.tolist(),
+                "stance": self.stance,
                 "player": self.player.as_dict(), "chain": self.chain, "law": self.law,
                 "T": self.T, "name": self.name, "kind": self.kind}
 
@@ -347,6 +417,8 @@ class Design:
     result: pipeline.ServeResult
     side: str
     timings: dict
+    #: The request's values beyond the recorded human range (:func:`request_warnings`).
+    warnings: tuple = ()
 
     @property
     def what(self) -> str:
@@ -359,13 +431,28 @@ def describe(req: ServeRequest) -> str:
 
 
 def chain_for(req: ServeRequest):
-    """The player's chain (paper frame) standing on the request's court, and its side there."""
+    """The player's chain (paper frame) standing on the request's court (at ``req.stance`` from
+    the centre mark when given), and its side there."""
     side = frame_side(req.court, req.player)
     model = body.player_model(req.player, chain=None if req.chain == DEFAULT_CHAIN else req.chain)
-    sx = model.server_position_C[0]
-    if (side == "deuce") != (sx > 0):  # the server stands on the other half
-        model = dataclasses.replace(model, server_position_C=_ro(model.server_position_C * np.array([-1.0, 1, 1])))
+    pos = np.array(model.server_position_C, dtype=float)
+    if req.stance is not None:
+        pos[0] = req.stance
+    pos[0] = abs(pos[0]) if side == "deuce" else -abs(pos[0])  # the deuce half is x > 0 in the paper frame
+    if not np.array_equal(pos, model.server_position_C):
+        model = dataclasses.replace(model, server_position_C=_ro(pos))
     return model, side
+
+
+def contact_of(req: ServeRequest, model) -> np.ndarray:
+    """The contact point (m, paper frame) of ``req`` for the chain ``model`` standing where
+    :func:`chain_for` puts it: the request's court point, its offset from the stance, or the
+    stature's (:func:`servelib.body.contact_point`)."""
+    if req.contact is not None:
+        return to_paper_frame(req.contact, req.player)
+    if req.contact_offset is not None:
+        return np.asarray(model.server_position_C, dtype=float) + req.contact_offset
+    return body.contact_point(req.player, model)
 
 
 def _ro(a):
@@ -443,16 +530,61 @@ def speed_limit(r0, speed, spin, aim, side: str, kind: str) -> float | None:
     return math.ceil(hi * 100.0) / 100.0
 
 
+def check_speed_limit(req: ServeRequest, r0, aim, side: str) -> None:
+    """Refuse a ball speed above :func:`speed_max` with the fastest speed that designs this serve:
+    the limit itself when its launch to ``aim`` clears the net, else the highest speed below it
+    that does (:func:`speed_limit`, bisection on the aim solver and the reference flight)."""
+    top = speed_max()
+    if req.speed <= top:
+        return
+    a, ball, court = aero.AeroParams.from_data(), aero.BallParams.from_data(), CourtParams.from_data()
+    fix = (math.floor(top * 100.0) / 100.0 if _clears(r0, top, req.spin, aim, a, ball, court, side)
+           else speed_limit(r0, top, req.spin, aim, side, "net"))
+    how = ("" if fix is None else f"; lower the speed to {fix:.2f} m/s ({fix / KMH:.1f} km/h)"
+           + ("" if fix == math.floor(top * 100.0) / 100.0 else ", the fastest that clears the net to this aim"))
+    raise InputError(f"{describe(req)}: ball speed {req.speed:.2f} m/s ({req.speed / KMH:.1f} km/h) is above the "
+                     f"fastest a request may ask, {top:g} m/s (data/serve.toml limits.speed_max; the fastest serve "
+                     f"on record is {load('serve').number('limits.speed_record_men', 'm/s'):g} m/s); allowed range "
+                     f"{_speed_range()}{how}")
+
+
+def request_warnings(req: ServeRequest) -> list:
+    """The request's values beyond the recorded human range (``data/serve.toml`` [limits]): designed,
+    with one sentence each (ball speed above the fastest serve on record of the player's sex, spin
+    above the largest measured, stature above the tallest professional, body mass outside the
+    professionals', a requested ``T`` outside the paper's 0.25-0.35 s of professional serves)."""
+    lim, out = load("serve"), []
+    sex = "men" if req.player.sex == "male" else "women"
+    rec = lim.number(f"limits.speed_record_{sex}", "m/s", 1.0, 200.0)
+    if req.speed > rec:
+        out.append(f"ball speed {req.speed:.2f} m/s ({req.speed / KMH:.1f} km/h) is above the fastest {sex}'s serve on "
+                   f"record, {rec:g} m/s ({rec / KMH:.0f} km/h): no measured serve to set the design beside")
+    rpm, spin_rec = float(np.linalg.norm(req.spin) / RPM), lim.number("limits.spin_record", "rpm", 0.0, 1e5)
+    if rpm > spin_rec:
+        out.append(f"ball spin {rpm:.0f} rpm is above the largest measured serve spin, about {spin_rec:.0f} rpm")
+    tall = lim.number("limits.stature_record", "m", 1.0, 3.0)
+    if req.player.height > tall:
+        out.append(f"player height {req.player.height:.2f} m is above the tallest professional players' {tall:.2f} m")
+    m_lo, m_hi = lim.array("limits.mass_recorded", "kg", (2,), 10.0, 300.0)
+    if not m_lo <= req.player.mass <= m_hi:
+        out.append(f"player mass {req.player.mass:.0f} kg is outside the professionals' {m_lo:.0f}-{m_hi:.0f} kg")
+    if req.T is not None:
+        w = load("laws")
+        t0, t1 = w.number("window.T_min", "s", 0.0, 10.0), w.number("window.T_max", "s", 0.0, 10.0)
+        if not t0 <= req.T <= t1:
+            out.append(f"model T {req.T:.3f} s is outside the {t0:g}-{t1:g} s reported for professional serves")
+    return out
+
+
 def solve_ball(req: ServeRequest, model, side: str) -> aero.ServeLaunch:
     """Ball stage: the launch of the request's speed and spin from the contact point to the aim
     (physics-mode aerodynamics, aimed at the bounce), judged against the box and the net."""
     a = aero.AeroParams.from_data()
     court = CourtParams.from_data()
     check_aim_in_box(req, side, court)
-    r0 = (body.contact_point(req.player, model) if req.contact is None
-          else to_paper_frame(req.contact, req.player))
+    r0 = contact_of(req, model)
     ball = aero.BallParams.from_data()
-    if req.contact is not None and not r0[2] > ball.radius:
+    if (req.contact is not None or req.contact_offset is not None) and not r0[2] > ball.radius:
         raise InputError(f"contact point z = {r0[2]:g} m must be above the ball radius {ball.radius:g} m "
                          "(the ball is struck in the air)")
     aim = np.array([*to_paper_frame(req.aim, req.player), 0.0])
@@ -460,6 +592,7 @@ def solve_ball(req: ServeRequest, model, side: str) -> aero.ServeLaunch:
     if aim[1] <= r0[1]:
         raise InputError(f"{what}: the aim must lie toward the net from the contact point "
                          f"(aim y {aim[1]:.2f} m <= contact y {r0[1]:.2f} m)")
+    check_speed_limit(req, r0, aim, side)
     try:
         sol = aero.solve_aim(r0, req.speed, req.spin, aim, a.default_model, at=a.physics_aim_at, ball=ball, aero=a)
     except SolverError as exc:
@@ -492,6 +625,55 @@ def solve_ball(req: ServeRequest, model, side: str) -> aero.ServeLaunch:
                     f"to {sol.at} on {np.round(aim[:2], 3).tolist()} m"))
 
 
+#: Bisection steps of :func:`spin_fix` (the spin's scale on (0, 1], to about 1e-4).
+SPIN_BISECTIONS = 13
+
+
+def _spin_words(w) -> str:
+    """``"topspin 2500, sidespin 1200 rpm"`` (paper frame: topspin about -x, sidespin about +z), or
+    the spin vector in rpm when it has a component along y."""
+    w = np.asarray(w, dtype=float) / RPM
+    if abs(w[1]) < 0.5:
+        return f"topspin {-w[0]:.0f}, sidespin {w[2]:.0f} rpm"
+    return "spin_rpm " + ", ".join(f"{v:.0f}" for v in w) + " about x, y, z"
+
+
+def _spin_designs(req: ServeRequest, launch: aero.ServeLaunch, w) -> bool:
+    """Whether the spin ``w`` (rad/s) from the request's contact to its aim is a legal serve the
+    impact can give: the aim solved, the net cleared, rolling feasible and within the face-normal limit."""
+    a, ball, court = aero.AeroParams.from_data(), aero.BallParams.from_data(), CourtParams.from_data()
+    try:
+        sol = aero.solve_aim(launch.impact_point, req.speed, w, launch.aim, a.default_model, at=a.physics_aim_at,
+                             ball=ball, aero=a)
+        fl = aero.fly(launch.impact_point, sol.launch_velocity, w, a.default_model, ball=ball, court=court, aero=a)
+        side = frame_side(req.court, req.player)
+        if not judge_serve(fl, court, side).legal:
+            return False
+        rk = impact.racket_from_ball(sol.launch_velocity, w, impact.ImpactParams.from_data())
+    except ServelibError:
+        return False
+    lim = load("serve").number("request.unproducible_spin_fraction", "1", 0.0, 1.0)
+    return bool(rk.rolling_feasible) and float(rk.unproducible_fraction) <= lim
+
+
+def spin_fix(req: ServeRequest, launch: aero.ServeLaunch):
+    """The largest spin on the request's axis (rad/s, each component rounded toward zero to whole rpm)
+    that designs (:func:`_spin_designs`), by bisection on its scale; ``None`` when none does."""
+    w0 = np.asarray(req.spin, dtype=float)
+    lo, hi = 0.0, 1.0
+    if not _spin_designs(req, launch, 0.0 * w0):
+        return None
+    for _ in range(SPIN_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _spin_designs(req, launch, mid * w0) else (lo, mid)
+    for _ in range(SPIN_BISECTIONS):   # the printed whole-rpm spin must design too
+        w = np.trunc(lo * w0 / RPM) * RPM
+        if _spin_designs(req, launch, w):
+            return w
+        lo *= 0.99
+    return None
+
+
 def check_spin(req: ServeRequest, launch: aero.ServeLaunch) -> impact.RacketAtImpact:
     """Impact stage: refuse a spin the rolling impact model cannot produce (friction above ``mu``,
     or more than ``request.unproducible_spin_fraction`` of it about the face normal)."""
@@ -503,9 +685,12 @@ def check_spin(req: ServeRequest, launch: aero.ServeLaunch) -> impact.RacketAtIm
     rpm = float(np.linalg.norm(req.spin) / RPM)
     if not bool(rk.rolling_feasible):
         need = float(rk.friction_needed)
+        fix = spin_fix(req, launch)
+        how = ("lower the spin" if fix is None else
+               f"lower the spin to {float(np.linalg.norm(fix)) / RPM:.0f} rpm on the same axis "
+               f"({_spin_words(fix)})")
         raise InputError(f"{describe(req)}: a {rpm:.0f} rpm spin needs ball-string friction {need:.2f} > mu "
-                         f"{p.mu:g} (data/impact.toml friction.mu); lower the spin to about "
-                         f"{rpm * p.mu / need:.0f} rpm or raise the speed")
+                         f"{p.mu:g} (data/impact.toml friction.mu); {how} or raise the speed")
     lim = load("serve").number("request.unproducible_spin_fraction", "1", 0.0, 1.0)
     frac = float(rk.unproducible_fraction)
     if frac > lim:
@@ -529,7 +714,7 @@ def check_reach(req: ServeRequest, model, r_B, params: ik.IKParams) -> None:
     if r_B[2] > hi:
         raise InputError(f"contact height {r_B[2]:.2f} m is {r_B[2] - hi:.2f} m beyond the reach of a "
                          f"{p.height:.2f} m player (at most {hi:.2f} m with the hip at its highest "
-                         f"{params.hip_upper:.2f} m); lower the contact to <= {hi:.2f} m or give a taller player")
+                         f"{params.hip_upper:.2f} m); lower the contact or give a taller player")
     if r_B[2] < lo:
         raise InputError(f"contact height {r_B[2]:.2f} m is below the lowest reach {lo:.2f} m; raise it")
 
@@ -568,6 +753,65 @@ def solve_posture(req: ServeRequest, model, launch: aero.ServeLaunch, params: ik
                           "move the contact over the hitting shoulder, or change the aim or spin") from exc
 
 
+#: Bisection steps of :func:`contact_fix` (the way from the stature's contact, to 1/256 of it: a few
+#: millimetres, below the centimetre the fix is printed at; each failing step is a failed IK solve).
+CONTACT_BISECTIONS = 8
+
+
+def _contact_designs(req: ServeRequest) -> bool:
+    """Whether ``req`` passes the ball, impact and impact-posture stages of :func:`solve`."""
+    try:
+        model, side = chain_for(req)
+        launch = solve_ball(req, model, side)
+        check_spin(req, launch)
+        solve_posture(req, model, launch, ik_params_for(req.player, model))
+    except ServelibError:
+        return False
+    return True
+
+
+def _with_contact(req: ServeRequest, r0_paper, model) -> ServeRequest:
+    """``req`` with its contact moved to ``r0_paper`` (m, paper frame), given as the request gave it
+    (a court point or an offset from the stance), rounded to the centimetre."""
+    if req.contact_offset is not None:
+        off = np.round(np.asarray(r0_paper) - model.server_position_C, 2)
+        return dataclasses.replace(req, contact_offset=off)
+    return dataclasses.replace(req, contact=np.round(to_paper_frame(r0_paper, req.player), 2))
+
+
+def contact_fix(req: ServeRequest) -> str | None:
+    """A verified way out of a contact the chain cannot reach (:func:`_contact_designs`): the stance
+    that puts the hitting shoulder over a court-frame contact (when inside the singles half), else the
+    contact nearest the request on the straight way to the stature's contact
+    (:func:`servelib.body.contact_point`), by bisection; ``None`` when neither designs."""
+    model, side = chain_for(req)
+    r = contact_of(req, model)
+    half = CourtParams.from_data().singles_half_width
+    if req.contact is not None:
+        x = r[0] - model.lengths["clavicle"]   # the body origin below the hitting shoulder, paper frame
+        stance = round(abs(x), 2)
+        if (x > 0) == (side == "deuce") and stance <= half:
+            if _contact_designs(dataclasses.replace(req, stance=stance)):
+                return f"or stand at stance offset {stance:.2f} m from the centre mark (the hitting shoulder under it)"
+    c0 = body.contact_point(req.player, model)
+    if not _contact_designs(_with_contact(req, c0, model)):
+        return None
+    lo, hi = 0.0, 1.0
+    for _ in range(CONTACT_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _contact_designs(_with_contact(req, c0 + mid * (r - c0), model)) else (lo, mid)
+    for _ in range(CONTACT_BISECTIONS):   # the printed, rounded contact must design too
+        fixed = _with_contact(req, c0 + lo * (r - c0), model)
+        if _contact_designs(fixed):
+            break
+        lo *= 0.9
+    else:
+        return None
+    which = ("contact offset", fixed.contact_offset) if req.contact_offset is not None else ("contact", fixed.contact)
+    return (f"the {which[0]} {_fmt_point(which[1])} m designs (the closest to the request on the straight way to "
+            "the stature's contact)")
+
+
 def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Design:
     """Run the stages for ``req`` (module docstring); raises :class:`InputError` /
     :class:`SolverError` with one line naming the input, the margin and the fix. ``cross_check``:
@@ -581,7 +825,13 @@ def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Des
         launch = solve_ball(req, model, side)
     with pipeline._stage("impact model and IK (Sec. 2)", timings, progress):
         check_spin(req, launch)
-        P = solve_posture(req, model, launch, ik_params_for(req.player, model))
+        try:
+            P = solve_posture(req, model, launch, ik_params_for(req.player, model))
+        except ServelibError as exc:
+            fix = contact_fix(req) if req.contact is not None or req.contact_offset is not None else None
+            if fix is None:
+                raise
+            raise type(exc)(f"{exc}; {fix}") from exc
     player_body = body.player_body(req.player, P.model)
     with pipeline._stage("trajectory (Sec. 4)", timings, progress):
         swing = pipeline.plan_serve_swing(P, trajectory.TrajectoryParams.for_model(P.model, sex=req.player.sex),
@@ -589,7 +839,7 @@ def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Des
                                           body=player_body, cross_check=cross_check)
     with pipeline._stage("inverse dynamics (Sec. 5)", timings, progress):
         res = pipeline.serve_result(launch, P, *swing, player_body, cfg)
-    return Design(request=req, result=res, side=side, timings=timings)
+    return Design(request=req, result=res, side=side, timings=timings, warnings=tuple(request_warnings(req)))
 
 
 def swing_outside_rom(r: pipeline.ServeResult) -> dict:
@@ -697,23 +947,151 @@ def literature_comparison(d: Design) -> list:
     return literature_rows(d.result, pl.sex, g * pl.mass * pl.height)
 
 
-def plausibility(d: Design) -> dict:
-    """Whether the design is plausible: ``{"plausible", "at_speed_cap_at_impact", "caps_deg_s",
-    "torque_limits"}``. A joint whose speed at impact reaches ``data/laws.toml``
-    plausibility.at_cap_fraction of its cap (the player's sex's caps, :class:`LawSettings`) sits at
-    its cap, and the design is then not plausible. The chains have no joint-torque limits (the
-    torques are results, compared with the literature), so only the speed caps decide."""
-    from servelib.laws import compare as lc
+#: The literature row judged against the internal-rotation band (``data/laws.toml``
+#: plausibility.ir_low..ir_high x the group's mean); the other moment rows are judged against its
+#: upper end only (a light load is not implausible, a load above every measured serve is).
+IR_ROW = "shoulder internal rotation moment at MER"
+GROUP_WORD = {"men": "men's", "women": "women's", "pooled": "pooled"}
 
+
+@dataclass(frozen=True)
+class PlausibilityLimits:
+    """The bounds a plausible design stays within: ``data/laws.toml`` [plausibility]
+    (``ir_band`` (lo, hi) and ``speed_factor``, x the literature mean, 1; ``trunk_max`` N m;
+    ``at_cap_fraction`` 1) and ``data/serve.toml`` plausibility.rom_tolerance (deg)."""
+
+    ir_band: tuple
+    trunk_max: float
+    speed_factor: float
+    at_cap_fraction: float
+    rom_tolerance: float
+
+    @classmethod
+    def from_data(cls) -> "PlausibilityLimits":
+        d = load("laws")
+        return cls(ir_band=(d.number("plausibility.ir_low", "1", 0.0, 10.0),
+                            d.number("plausibility.ir_high", "1", 0.0, 10.0)),
+                   trunk_max=d.number("plausibility.trunk_max", "N m", 1.0, 1e5),
+                   speed_factor=d.number("plausibility.speed_factor", "1", 1.0, 10.0),
+                   at_cap_fraction=d.number("plausibility.at_cap_fraction", "1", 0.0, 1.0),
+                   rom_tolerance=load("serve").number("plausibility.rom_tolerance", "deg", 0.0, 90.0))
+
+
+def _check(check: str, quantity: str, value: float, unit: str, passed: bool, limit: str, reason: str) -> dict:
+    return {"check": check, "quantity": quantity, "value": float(value), "unit": unit, "limit": limit,
+            "passed": bool(passed), "reason": None if passed else reason}
+
+
+def cap_checks(d: Design, lim: PlausibilityLimits) -> tuple:
+    """One check per capped joint: |dq_j/dt| at impact below ``at_cap_fraction`` of its speed cap
+    (the player's sex's caps, :class:`servelib.laws.LawSettings`); returns ``(checks, caps rad/s)``."""
     r = d.result
     tp = trajectory.TrajectoryParams.for_model(r.model, sex=d.request.player.sex)
-    settings = laws.LawSettings.from_data(r.model, traj=tp)
-    frac = load("laws").number("plausibility.at_cap_fraction", "1", 0.0, 1.0)
-    at = lc.joints_at_cap(r.qd[-1], settings.speed_cap, frac)
-    return {"plausible": not at, "at_speed_cap_at_impact": [f"theta{j}" for j in at],
-            "caps_deg_s": {f"theta{j + 1}": float(np.rad2deg(c)) for j, c in enumerate(settings.speed_cap)
-                           if np.isfinite(c)},
-            "cap_fraction": frac, "torque_limits": "none (the chain has no joint-torque limits)"}
+    caps = laws.LawSettings.from_data(r.model, traj=tp).speed_cap
+    out = []
+    for j in np.flatnonzero(np.isfinite(caps)):
+        v, c = float(np.rad2deg(abs(r.qd[-1, j]))), float(np.rad2deg(caps[j]))
+        out.append(_check("speed cap at impact", f"theta{j + 1}", v, "deg/s", v < lim.at_cap_fraction * c,
+                          f"< {100 * lim.at_cap_fraction:.0f} % of the cap {c:.0f} deg/s",
+                          f"theta{j + 1} at {100 * v / c:.0f} % of its speed cap at impact ({v:.0f} of {c:.0f} deg/s)"))
+    return out, caps
+
+
+def rom_checks(r: pipeline.ServeResult, lim: PlausibilityLimits) -> list:
+    """One check per joint whose swing leaves its range of motion (:func:`swing_outside_rom`): failed
+    beyond ``rom_tolerance`` deg."""
+    return [_check("range of motion", k, v, "deg", v <= lim.rom_tolerance, f"<= {lim.rom_tolerance:g} deg outside",
+                   f"the swing leaves the range of motion of {_joint(r.model, k)} by {v:.0f} deg "
+                   f"(tolerance {lim.rom_tolerance:g} deg)") for k, v in swing_outside_rom(r).items()]
+
+
+def _joint(model, key: str) -> str:
+    """``"theta2 (torso flexion/extension)"``: a joint key with its label (the label's own
+    ``θ<j>`` prefix dropped)."""
+    label = re.sub(r"^θ\d+\s*", "", model.labels[int(key[5:]) - 1])
+    return f"{key} ({label})"
+
+
+def trunk_check(r: pipeline.ServeResult, lim: PlausibilityLimits) -> dict:
+    """The largest peak |tau| of the trunk joints (the chain's ``trunk`` group) against ``trunk_max``."""
+    from servelib.laws.compare import groups_of
+
+    jt = np.asarray(groups_of(r.model)["trunk"]) - 1
+    peak = np.max(np.abs(r.torques.tau[:, jt]), axis=0)
+    j = int(jt[int(np.argmax(peak))])
+    v = float(peak.max())
+    return _check("trunk torque", f"theta{j + 1}", v, "N m", v <= lim.trunk_max, f"<= {lim.trunk_max:g} N m",
+                  f"trunk peak |tau| {v:.0f} N m at {_joint(r.model, f'theta{j + 1}')} above {lim.trunk_max:g} N m")
+
+
+def literature_check(row: dict, lim: PlausibilityLimits) -> dict | None:
+    """A literature row (:func:`literature_rows`) judged by its ratio to the measured mean: the
+    internal-rotation moment at MER inside ``ir_band``, the other moments at most its upper end,
+    the speeds at most ``speed_factor``; ``None`` for a row no band applies to (an angle)."""
+    q, ratio, unit = row["quantity"], row["ratio"], row["unit"]
+    lo, hi = lim.ir_band
+    if q == IR_ROW:
+        ok, limit = lo <= ratio <= hi, f"{lo:g}-{hi:g} x the mean"
+    elif unit in ("N m", "% BW height"):
+        ok, limit = ratio <= hi, f"<= {hi:g} x the mean"
+    elif unit in ("deg/s", "m/s"):
+        ok, limit = ratio <= lim.speed_factor, f"<= {lim.speed_factor:g} x the mean"
+    else:
+        return None
+    return _check("literature", q, row["model"], unit, ok, limit,
+                  f"{q} {_num(row['model'])} {unit} is {ratio:.2f} x the {GROUP_WORD[row['group']]} mean "
+                  f"{row['literature']:g} {unit} (plausible: {limit})")
+
+
+def _num(v: float) -> str:
+    """``v`` at three significant digits or to the unit, without an exponent."""
+    a = abs(v)
+    return f"{v:.0f}" if a >= 100 else f"{v:.1f}" if a >= 10 else f"{v:.2f}"
+
+
+def plausibility(d: Design) -> dict:
+    """Whether the design is plausible, with the reasons: ``{"plausible", "reasons",
+    "at_speed_cap_at_impact", "checks", "not_evaluable", "not_judged", "caps_deg_s", "cap_fraction",
+    "limits", "torque_limits"}``.
+
+    A design is plausible when every check passes (:class:`PlausibilityLimits`):
+
+    * no joint at its speed cap at impact (``at_cap_fraction`` of the cap, :func:`cap_checks`);
+    * the swing inside the ranges of motion to ``rom_tolerance`` deg (:func:`rom_checks`);
+    * the trunk's peak |tau| at most ``trunk_max`` (:func:`trunk_check`);
+    * each literature row of the player's group (:func:`literature_comparison`) inside its band
+      (:func:`literature_check`).
+
+    ``reasons`` are the failed checks, one short sentence each; ``not_evaluable`` the literature rows
+    the chain cannot show (no model value, e.g. the values at MER on a chain without an elbow);
+    ``not_judged`` the rows no band applies to (angles). The chains have no joint-torque limits (the
+    torques are results, compared with the literature)."""
+    r, lim = d.result, PlausibilityLimits.from_data()
+    checks, caps = cap_checks(d, lim)
+    checks += rom_checks(r, lim)
+    checks.append(trunk_check(r, lim))
+    not_evaluable, not_judged = [], []
+    for row in literature_comparison(d):
+        if row["model"] is None:
+            not_evaluable.append(f"{row['quantity']} ({row['model_frame']})")
+            continue
+        c = literature_check(row, lim)
+        (not_judged.append(row["quantity"]) if c is None else checks.append(c))
+    reasons = [c["reason"] for c in checks if not c["passed"]]
+    return {"plausible": not reasons, "reasons": reasons,
+            "at_speed_cap_at_impact": [c["quantity"] for c in checks
+                                       if c["check"] == "speed cap at impact" and not c["passed"]],
+            "checks": checks, "not_evaluable": not_evaluable, "not_judged": not_judged,
+            "caps_deg_s": {f"theta{j + 1}": float(np.rad2deg(c)) for j, c in enumerate(caps) if np.isfinite(c)},
+            "cap_fraction": lim.at_cap_fraction,
+            "limits": {"ir_band": list(lim.ir_band), "trunk_max_N_m": lim.trunk_max, "speed_factor": lim.speed_factor,
+                       "rom_tolerance_deg": lim.rom_tolerance},
+            "torque_limits": "none (the chain has no joint-torque limits)"}
+
+
+def verdict(pl: dict) -> str:
+    """``"plausible"`` or ``"NOT PLAUSIBLE: <reason>; <reason>"`` of a :func:`plausibility` dict."""
+    return "plausible" if pl["plausible"] else "NOT PLAUSIBLE: " + "; ".join(pl["reasons"])
 
 
 def impact_posture_inputs(r: pipeline.ServeResult) -> dict:
@@ -741,7 +1119,7 @@ def results(d: Design, provenance: dict | None = None) -> dict:
     "bounce_point_court", "serves": {name: <reproduce's per-serve entry>}}`` (``paper/README.md``).
     The entry's numbers are in the paper's frame; ``bounce_point_court`` is the bounce in the fixed
     court frame of the request."""
-    r = d.result
+    r, pl = d.result, plausibility(d)
     entry = pipeline.serve_entry(r, {"paper": None, "physics": None,
                                      "physics_mode": pipeline._list(r.launch.launch_velocity)})
     out = {"mode": "design", "chain": r.model.name,
@@ -754,7 +1132,9 @@ def results(d: Design, provenance: dict | None = None) -> dict:
            "bounce_point_court": to_paper_frame(r.launch.flight.bounce_point[:2], d.request.player).tolist(),
            "swing_outside_rom_deg": swing_outside_rom(r),
            "literature_comparison": literature_comparison(d),
-           "plausibility": plausibility(d),
+           "plausibility": pl,
+           "verdict": verdict(pl),
+           "warnings": list(d.warnings),
            "impact_posture_inputs": impact_posture_inputs(r),
            "serves": {d.request.name: entry}}
     if provenance is not None:
@@ -785,8 +1165,10 @@ def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("pn
                                        (tp.T_min, tp.T_max), paths=paths, model=model)
     plt.close(figs.pop("TSweep"))  # the residual-flatness check of Sec. 4.3 is in results.json
     figs.update(fig_dyn.torque_figures({k: r.torques}, {k: r.s}, model=model))
+    note = verdict_note(plausibility(d))
     written = []
     for label, fig in figs.items():
+        annotate_verdict(fig, note)
         written += save_figure(fig, out_dir, label, mode="physics", provenance=provenance, formats=formats)
         plt.close(fig)
     return written
@@ -848,6 +1230,55 @@ def write_design_recording(d: Design, path, *, provenance: dict) -> Path:
     out = atomic_write_bytes(Path(path), blob)
     rec.verify_rrd(out)
     return Path(out)
+
+
+#: Characters per line of the verdict note under a design's figures.
+NOTE_WIDTH = 110
+
+
+def verdict_note(pl: dict) -> str:
+    """The verdict as the figures show it: ``"Design: plausible"`` or ``"Design: NOT PLAUSIBLE"``
+    and one reason a line (wrapped at :data:`NOTE_WIDTH` characters)."""
+    import textwrap
+
+    if pl["plausible"]:
+        return "Design: plausible"
+    lines = [f"Design: NOT PLAUSIBLE ({len(pl['reasons'])} reason{'s' if len(pl['reasons']) > 1 else ''})"]
+    for why in pl["reasons"]:
+        lines += textwrap.wrap("- " + why, NOTE_WIDTH, subsequent_indent="  ")
+    return "\n".join(lines)
+
+
+#: Font size (pt) of the verdict note and its line height (x the font size).
+NOTE_FONT_PT, NOTE_LINE = 5.5, 1.35
+
+
+def annotate_verdict(fig, note: str) -> None:
+    """Put ``note`` (:func:`verdict_note`) in a band added under ``fig``'s axes: the figure grows by
+    the band's height and its axes keep their size (the constrained layout is confined above it,
+    axes placed by hand move up)."""
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    from matplotlib.transforms import Bbox
+
+    w, h = fig.get_size_inches()
+    band = (note.count("\n") + 1.5) * NOTE_LINE * NOTE_FONT_PT / 72.0
+    H = h + band
+    anchors = [leg.get_bbox_to_anchor().transformed(fig.transFigure.inverted()) for leg in fig.legends]
+    fig.set_size_inches(w, H)
+    engine = fig.get_layout_engine()
+    up = lambda y: (y * h + band) / H  # noqa: E731 - a figure fraction of the old height in the new
+    if isinstance(engine, ConstrainedLayoutEngine):
+        engine.set(rect=(0.0, band / H, 1.0, 1.0 - band / H))
+    else:
+        for ax in fig.axes:
+            x0, y0, aw, ah = ax.get_position().bounds
+            ax.set_position((x0, up(y0), aw, ah * h / H))
+        for leg, bb in zip(fig.legends, anchors):
+            leg.set_bbox_to_anchor(Bbox([[bb.x0, up(bb.y0)], [bb.x1, up(bb.y1)]]), transform=fig.transFigure)
+    fig.text(0.01, (band - 0.25 * NOTE_LINE * NOTE_FONT_PT / 72.0) / H, note, ha="left", va="top",
+             fontsize=NOTE_FONT_PT, family="monospace", linespacing=NOTE_LINE,
+             color="black" if note.endswith(": plausible") else "firebrick", gid="servelib-verdict")
 
 
 def write_design(d: Design, out, *, figures: bool = True, recording: bool = True, provenance: dict,
@@ -919,17 +1350,14 @@ def summary_line(d: Design) -> str:
             f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s, "
             f"hip {r.posture.ik.hip_height:.2f} m, racket head "
             f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; ")
-    pl = plausibility(d)
-    verdict = ("; plausible" if pl["plausible"] else
-               f"; NOT PLAUSIBLE: {', '.join(pl['at_speed_cap_at_impact'])} at "
-               f"{'its speed cap' if len(pl['at_speed_cap_at_impact']) == 1 else 'their speed caps'} at impact")
+    said = "; " + verdict(plausibility(d))
     if r.model.name == DEFAULT_CHAIN:
-        return head + f"peak |tau| theta6 {peak[5]:.1f}, theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m" + verdict
+        return head + f"peak |tau| theta6 {peak[5]:.1f}, theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m" + said
     rows = {row["quantity"]: row for row in literature_comparison(d)}
     parts = [f"{name} {rows[name + ' moment at MER']['model']:.1f}" for name in
              (n.replace("_", " ") for n in LITERATURE_MOMENTS) if name + " moment at MER" in rows]
     rise = "" if r.hip is None else f", hip drive {r.hip.h_impact - r.hip.h_start:.2f} m"
-    return head + f"moments at MER {', '.join(parts)} N m{rise}" + verdict
+    return head + f"moments at MER {', '.join(parts)} N m{rise}" + said
 
 
 def main_progress(line: str) -> None:

@@ -284,26 +284,48 @@ BAD = {  # id: (request tables, substrings every message must contain)
     "out of range": ({"ball": {"speed": 12}, "aim": {"target": "T"}},
                      ["flat at 12 m/s", "out of range at this speed", "raise the speed to >="]),
     "friction": ({"ball": {"speed": 25, "topspin_rpm": 6000}, "aim": {"point": [-1, 17]}},
-                 ["6000 rpm spin needs ball-string friction", "> mu 0.4", "lower the spin to about"]),
+                 ["6000 rpm spin needs ball-string friction", "> mu 0.4", "lower the spin to",
+                  "rpm on the same axis (topspin"]),
     "spin about the face normal": ({"ball": {"speed": 45, "spin_rpm": 3000, "spin_axis": [0, 1, 0]},
                                     "aim": {"target": "T"}},
                                    ["of the 3000 rpm spin is about the racket-face normal", "limit 50%",
                                     "turn the spin axis"]),
     "contact too high": ({"ball": {"speed": 45}, "aim": {"target": "T"}, "contact": {"point": [3.2, 0.1, 4.0]},
                           "player": {"height": 1.75}},
-                         ["contact height 4.00 m", "beyond the reach of a 1.75 m player", "lower the contact to <="]),
+                         ["contact height 4.00 m", "beyond the reach of a 1.75 m player", "lower the contact",
+                          "m designs (the closest to the request"]),
+    "contact beside the centre mark from the default stance": (
+        {"ball": {"speed": 45}, "aim": {"target": "T"}, "contact": {"point": [0.7, 0.1, 2.78]}},
+        ["0.51 m beyond the 1.79 m reach", "or stand at stance offset 0.50 m from the centre mark"]),
+    "stance beyond the sideline": ({"ball": {"speed": 45}, "stance": {"offset": 5.0}},
+                                   ["stance offset = 5 m is outside the allowed range [0.0, 4.115] m",
+                                    "the nearest allowed is stance offset = 4.115 m"]),
+    "contact point and offset": ({"ball": {"speed": 45}, "contact": {"point": [3.2, 0.1, 2.78], "offset": [0.2, 0.1, 2.78]}},
+                                 ["give contact.point (court frame) or contact.offset (from the stance), not both"]),
     "contact too far out": ({"ball": {"speed": 45}, "aim": {"target": "T"}, "contact": {"point": [5.5, 0.1, 2.5]}},
                             ["contact point (5.50, 0.10, 2.50) m", "beyond the 1.79 m reach",
-                             "move it over the hitting shoulder"]),
+                             "move it over the hitting shoulder", "m designs (the closest to the request"]),
     "posture outside the ranges of motion": (
         {"ball": {"speed": 45}, "aim": {"target": "T"}, "contact": {"point": [3.0, 1.2, 2.0]}},
         ["from the contact (3.00, 1.20, 2.00) m", "no posture within the ranges of motion",
-         "the head misses the contact by", "move the contact"]),
+         "the head misses the contact by", "move the contact", "m designs (the closest to the request"]),
     "zero speed": ({"ball": {"speed": 0}}, ["ball speed = 0 m/s is outside the allowed range (0"]),
-    "speed too high": ({"ball": {"speed": 120}}, ["ball speed = 120 m/s is outside the allowed range (0.0, 100.0] m/s"]),
+    "speed too high": ({"ball": {"speed": 120}}, ["ball speed 120.00 m/s (432.0 km/h) is above the fastest a request may "
+                                                  "ask, 80 m/s", "allowed range (0, 80] m/s", "lower the speed to 80.00 m/s"]),
+    "speed above the record, into the net": (
+        {"ball": {"speed": 90}, "aim": {"target": "T"}, "contact": {"point": [3.2, 0.1, 2.2]}},
+        ["ball speed 90.00 m/s", "allowed range (0, 80] m/s", "lower the speed to", "the fastest that clears the net"]),
+    "NaN speed": ({"ball": {"speed": float("nan")}}, ["ball speed must be a finite number in the allowed range (0.0, 80.0] m/s"]),
+    "speed as a word": ({"ball": {"speed": "fast"}}, ["ball speed 'fast'", "allowed range (0, 80] m/s = (0, 288] km/h"]),
+    "height as a word": ({"ball": {"speed": 40}, "player": {"height": "tall"}},
+                         ["player height must be a number in the allowed range [1.4, 2.3] m, got 'tall'"]),
+    "infinite mass": ({"ball": {"speed": 40}, "player": {"mass": float("inf")}},
+                      ["player mass must be a finite number in the allowed range [40.0, 140.0] kg, got inf"]),
+    "T with its unit": ({"ball": {"speed": 40}, "model": {"T": "0.3 s"}},
+                        ["model T must be a number in the allowed range [0.15, 0.6] s, got '0.3 s'"]),
     "speed unit": ({"ball": {"speed": "60 mph"}}, ["ball speed '60 mph'", "km/h"]),
     "spin too high": ({"ball": {"speed": 40, "topspin_rpm": 12000}},
-                      ["ball spin 12000 rpm is above the largest accepted 9549 rpm"]),
+                      ["ball spin 12000 rpm is above the largest accepted 9549 rpm", "allowed range [0, 9549] rpm"]),
     "spin both ways": ({"ball": {"speed": 40, "spin_rpm": 2000, "topspin_rpm": 100}}, ["not both"]),
     "spin without axis": ({"ball": {"speed": 40, "spin_rpm": 2000}}, ["spin_rpm needs spin_axis"]),
     "zero spin axis": ({"ball": {"speed": 40, "spin_rpm": 2000, "spin_axis": [0, 0, 0]}},
@@ -330,11 +352,13 @@ BAD = {  # id: (request tables, substrings every message must contain)
     "unknown law": ({"ball": {"speed": 40}, "model": {"law": "fastest"}},
                     ["model law must be one of ('paper', 'min_jerk', 'effort', 'torque')", "'fastest'"]),
     "T too short": ({"ball": {"speed": 40}, "model": {"T": 0.05}},
-                    ["model T = 0.05 s is outside the allowed range [0.15, 0.6]"]),
+                    ["model T = 0.05 s is outside the allowed range [0.15, 0.6]", "the nearest allowed is model T = 0.15 s"]),
     "too tall": ({"ball": {"speed": 40}, "player": {"height": 2.6}},
-                 ["player height = 2.6 m is outside the allowed range [1.4, 2.3]"]),
+                 ["player height = 2.6 m is outside the allowed range [1.4, 2.3]",
+                  "the nearest allowed is player height = 2.3 m"]),
     "too light": ({"ball": {"speed": 40}, "player": {"mass": 20}},
-                  ["player mass = 20 kg is outside the allowed range [40.0, 140.0] kg"]),
+                  ["player mass = 20 kg is outside the allowed range [40.0, 140.0] kg",
+                   "the nearest allowed is player mass = 40 kg"]),
     "unknown sex": ({"ball": {"speed": 40}, "player": {"sex": "x"}}, ["player sex must be one of ('male', 'female')"]),
     "unknown hand": ({"ball": {"speed": 40}, "player": {"hand": "both"}},
                      ["player hand must be one of ('right', 'left')"]),
@@ -396,6 +420,139 @@ def test_suggested_speeds_fix_the_request():
     assert serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": low}, **far})).result.launch.judgement.legal
     with pytest.raises(ServelibError, match="out of range"):
         serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": low - 0.1}, **far}))
+
+
+def test_each_numeric_fix_designs():
+    """The fix each refusal names is applied and designs: the speed limit (and, into the net, the
+    fastest speed that clears it, 0.1 m/s above which the net is hit), the spin on the same axis
+    that the friction allows, the nearest allowed T, stature and mass."""
+    import re
+
+    def fix_of(tables):
+        with pytest.raises(ServelibError) as e:
+            serve.solve(serve.ServeRequest.from_dict(tables))
+        return str(e.value)
+
+    t = {"ball": {"speed": 90}, "aim": {"target": "T"}}
+    v = _speed_in(fix_of(t), "lower the speed to")
+    assert v == load("serve").number("limits.speed_max", "m/s")
+    assert serve.solve(serve.ServeRequest.from_dict({**t, "ball": {"speed": v}})).result.launch.judgement.legal
+    low = {"aim": {"target": "T"}, "contact": {"point": [3.2, 0.1, 2.2]}}
+    v = _speed_in(fix_of({"ball": {"speed": 90}, **low}), "lower the speed to")
+    assert v < 80.0
+    assert serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": v}, **low})).result.launch.judgement.legal
+    with pytest.raises(ServelibError, match="hits the net"):
+        serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": v + 0.1}, **low}))
+    spin = {"ball": {"speed": 25, "topspin_rpm": 6000, "sidespin_rpm": 1000}, "aim": {"point": [-1, 17]}}
+    m = re.search(r"lower the spin to ([0-9]+) rpm on the same axis \(topspin ([0-9]+), sidespin ([0-9]+) rpm\)",
+                  fix_of(spin))
+    top, side = float(m.group(2)), float(m.group(3))
+    assert top / side == pytest.approx(6.0, rel=1e-3) and np.hypot(top, side) == pytest.approx(float(m.group(1)), abs=1)
+    d = serve.solve(serve.ServeRequest.from_dict({**spin, "ball": {"speed": 25, "topspin_rpm": top, "sidespin_rpm": side}}))
+    assert d.result.launch.judgement.legal
+    for table, key, bad in (("model", "T", 0.05), ("player", "height", 2.6), ("player", "mass", 20)):
+        req = {"ball": {"speed": 45}, "aim": {"target": "T"}, table: {key: bad}}
+        with pytest.raises(InputError) as e:
+            serve.ServeRequest.from_dict(req)
+        good = float(re.search(r"the nearest allowed is \S+ \S+ = ([0-9.]+)", str(e.value)).group(1))
+        assert serve.solve(serve.ServeRequest.from_dict({**req, table: {key: good}})).result.launch.judgement.legal
+
+
+def test_contact_fixes_design():
+    """The contact a refusal names designs: the stance that puts the hitting shoulder under a contact
+    beside the centre mark, and the contacts found on the way to the stature's (too high, too far
+    out, outside the ranges of motion, an offset too high)."""
+    import re
+
+    cases = [({"contact": {"point": [0.7, 0.1, 2.78]}}, None),
+             ({"contact": {"point": [3.2, 0.1, 4.0]}, "player": {"height": 1.75}}, "point"),
+             ({"contact": {"point": [5.5, 0.1, 2.5]}}, "point"),
+             ({"contact": {"offset": [0.2, 0.1, 3.9]}}, "offset")]
+    for extra, key in cases:
+        tables = {"ball": {"speed": 45}, "aim": {"target": "T"}, **extra}
+        with pytest.raises(ServelibError) as e:
+            serve.solve(serve.ServeRequest.from_dict(tables))
+        msg = str(e.value)
+        if key is None:
+            fixed = {**tables, "stance": {"offset": float(re.search(r"stand at stance offset ([0-9.]+) m", msg).group(1))}}
+        else:
+            m = re.search(r"the contact(?: offset)? \(([-0-9.]+), ([-0-9.]+), ([-0-9.]+)\) m designs", msg)
+            fixed = {**tables, "contact": {key: [float(v) for v in m.groups()]}}
+        d = serve.solve(serve.ServeRequest.from_dict(fixed))
+        assert d.result.launch.judgement.legal, msg
+
+
+def test_the_stance_moves_the_server_and_the_reach():
+    """From 3.0 m (the chain's frames.server_position) the design is today's, bit for bit; from
+    beside the centre mark a T serve with the contact over the hitting shoulder lands in the box
+    (data/court.toml read with tomllib), for a right-hander on the deuce court and a left-hander on
+    the ad court, each standing on the court's half; the reach is checked from the stance."""
+    import tomllib
+
+    from servelib.params import data_dir
+
+    base = {"ball": {"speed": 50}, "aim": {"target": "T"}}
+    a = serve.solve(serve.ServeRequest.from_dict(base))
+    b = serve.solve(serve.ServeRequest.from_dict({**base, "stance": {"offset": 3.0}}))
+    assert np.array_equal(a.result.q, b.result.q) and np.array_equal(a.result.torques.tau, b.result.torques.tau)
+    assert np.array_equal(a.result.launch.launch_velocity, b.result.launch.launch_velocity)
+    c = tomllib.loads((data_dir() / "court.toml").read_text())
+    half, box_y, net_y = ([v["value"] for k, v in _flat(c).items() if k.endswith(name)][0]
+                          for name in ("singles_half_width", "service_line_y", "net_y"))
+    for court, hand, sx in (("deuce", "right", 1.0), ("ad", "left", -1.0)):
+        req = {"ball": {"speed": 50}, "aim": {"point": [-sx * 0.3, box_y - 0.3], "court": court},
+               "stance": {"offset": 0.3}, "player": {"hand": hand}, "contact": {"point": [sx * 0.5, 0.1, 2.78]}}
+        d = serve.solve(serve.ServeRequest.from_dict(req))
+        assert d.result.model.server_position_C[0] == pytest.approx(0.3)   # paper frame: the deuce half
+        bx, by = serve.to_paper_frame(d.result.launch.flight.bounce_point[:2], d.request.player)   # court frame
+        assert net_y < by <= box_y and 0.0 <= -sx * bx <= half
+        assert by == pytest.approx(box_y - 0.3, abs=1e-3)
+    with pytest.raises(InputError, match="beyond the 1.79 m reach"):
+        serve.solve(serve.ServeRequest.from_dict({**base, "stance": {"offset": 0.4}, "contact": {"point": [3.2, 0.1, 2.78]}}))
+    args = cli.build_parser().parse_args(["serve", "--out", "x", "--speed", "50", "--target", "T", "--stance", "0.4",
+                                          "--contact", "0.7", "0.1", "2.78"])
+    d = serve.solve(serve.ServeRequest.from_args(args))
+    assert d.request.stance == 0.4 and d.result.launch.judgement.legal
+    args = cli.build_parser().parse_args(["serve", "--out", "x", "--speed", "50", "--stance", "0.4",
+                                          "--contact-offset", "0.3", "0.1", "2.78"])
+    d = serve.solve(serve.ServeRequest.from_args(args))
+    np.testing.assert_allclose(d.result.launch.impact_point, [0.7, 0.1, 2.78], atol=1e-12)   # paper frame
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and "value" not in v:
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def test_beyond_the_records_designs_with_warnings(tmp_path, capsys):
+    """Beyond the recorded range and inside the physical limits: designed, each value named in a
+    warning on stderr and in results.json (the records read here with tomllib)."""
+    import tomllib
+
+    from servelib.params import data_dir
+
+    lim = tomllib.loads((data_dir() / "serve.toml").read_text())["limits"]
+    f = tmp_path / "req.toml"
+    f.write_text('[ball]\nspeed = 65\n[aim]\ntarget = "wide"\n[player]\nheight = 2.2\nmass = 115\nsex = "female"\n'
+                 "[model]\nT = 0.4\n", encoding="utf-8")
+    out = tmp_path / "out"
+    assert cli.main(["serve", str(f), "--out", str(out), "--no-figures", "--no-recording"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 4 and all(e.startswith("servelib: warning: ") for e in err), err
+    assert f"fastest women's serve on record, {lim['speed_record_women']['value']:g} m/s" in err[0]
+    assert f"tallest professional players' {lim['stature_record']['value']:.2f} m" in err[1]
+    lo, hi = lim["mass_recorded"]["value"]
+    assert f"115 kg is outside the professionals' {lo:.0f}-{hi:.0f} kg" in err[2]
+    assert "model T 0.400 s is outside the 0.25-0.35 s" in err[3]
+    res = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    assert res["warnings"] == [e.removeprefix("servelib: warning: ") for e in err]
+    quiet = serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": 60}, "aim": {"target": "wide"}}))
+    assert quiet.warnings == ()
 
 
 def test_at_least_twenty_impossible_requests():
@@ -544,10 +701,8 @@ def test_a_player_is_compared_with_and_capped_at_the_own_sex(sex, height, mass, 
     assert pl["caps_deg_s"]["theta8"] == pytest.approx(cap, rel=1e-12)
     at = [j for j in range(14) if abs(d.result.qd[-1, j]) >= pl["cap_fraction"] * np.deg2rad(pl["caps_deg_s"].get(f"theta{j + 1}", np.inf))]
     assert pl["at_speed_cap_at_impact"] == [f"theta{j + 1}" for j in at]
-    assert pl["plausible"] == (not at)
+    _assert_reasons_by_hand(d, pl)
     assert serve.results(d)["plausibility"] == pl
-    line = serve.summary_line(d)
-    assert line.endswith("; plausible") if not at else "NOT PLAUSIBLE: " + ", ".join(pl["at_speed_cap_at_impact"]) in line
     assert np.rad2deg(np.abs(d.result.qd[:, 7]).max()) <= cap * (1 + 1e-6)
     # The trunk at impact is an input (held at the IK's reference): results.json says so, with the
     # chain file's reference and ranges (read here with tomllib), and its tilt above the horizontal
@@ -589,3 +744,122 @@ def test_the_swing_is_cross_checked_by_osqp_only_when_asked(tmp_path, capsys):
         got = json.loads((out / "results.json").read_text(encoding="utf-8"))["serves"]["serve"]["solver_agreement"]
         assert got == (None if agreement is None else pytest.approx(agreement, rel=1e-2, abs=1e-15)), (flags, got)
     capsys.readouterr()
+
+
+# -- the plausibility verdict, reason by reason --------------------------------------------------------
+def _expected_failures(d) -> dict:
+    """The checks a design fails, recomputed from the swing's arrays and the data files read with
+    tomllib: ``{(check, quantity): the reason's numbers as the sentence prints them}``."""
+    import tomllib
+
+    from servelib.params import data_dir
+
+    raw = lambda name: tomllib.loads((data_dir() / name).read_text())  # noqa: E731
+    laws_t, r, pl = raw("laws.toml")["plausibility"], d.result, serve.plausibility(d)
+    frac, trunk_max = laws_t["at_cap_fraction"]["value"], laws_t["trunk_max"]["value"]
+    lo, hi, sf = laws_t["ir_low"]["value"], laws_t["ir_high"]["value"], laws_t["speed_factor"]["value"]
+    tol = raw("serve.toml")["plausibility"]["rom_tolerance"]["value"]
+    if r.model.name == "paper12":
+        lim, trunk = raw("ik.toml")["limits"]["candidate"], [1, 2, 3]
+    else:
+        chain = raw(f"chains/{r.model.name}.toml")
+        lim, trunk = chain["limits"], chain["torque"]["groups"]["trunk"]["value"]
+    out = {}
+    q, qd = np.rad2deg(r.q), np.rad2deg(r.qd)
+    for key, c in pl["caps_deg_s"].items():          # the caps themselves are checked above (theta8)
+        v = abs(qd[-1, int(key[5:]) - 1])
+        if v >= frac * c:
+            out[("speed cap at impact", key)] = [f"{100 * v / c:.0f} %", f"{v:.0f} of {c:.0f} deg/s"]
+    for j in range(q.shape[1]):
+        e = max(np.max(q[:, j] - lim["upper"]["value"][j]), np.max(lim["lower"]["value"][j] - q[:, j]))
+        if e > tol:
+            out[("range of motion", f"theta{j + 1}")] = [f"by {e:.0f} deg", f"tolerance {tol:g} deg"]
+    peaks = {j: np.max(np.abs(r.torques.tau[:, j - 1])) for j in trunk}
+    j = max(peaks, key=peaks.get)
+    if peaks[j] > trunk_max:
+        out[("trunk torque", f"theta{j}")] = [f"{peaks[j]:.0f} N m at theta{j}", f"above {trunk_max:g} N m"]
+    for row in serve.literature_comparison(d):
+        if row["model"] is None:
+            continue
+        ratio = row["model"] / row["literature"]
+        if row["quantity"] == "shoulder internal rotation moment at MER":
+            bad = not lo <= ratio <= hi
+        elif row["unit"] in ("N m", "% BW height"):
+            bad = ratio > hi
+        elif row["unit"] in ("deg/s", "m/s"):
+            bad = ratio > sf
+        else:
+            continue
+        if bad:
+            out[("literature", row["quantity"])] = [f"is {ratio:.2f} x the", f"{row['literature']:g} {row['unit']}"]
+    return out
+
+
+def _assert_reasons_by_hand(d, pl):
+    """Every failed check of ``pl`` and only those, each reason carrying the hand-computed numbers;
+    the verdict in results.json and the terminal line."""
+    want = _expected_failures(d)
+    failed = {(c["check"], c["quantity"]): c["reason"] for c in pl["checks"] if not c["passed"]}
+    assert set(failed) == set(want), (sorted(failed), sorted(want))
+    for k, needles in want.items():
+        for n in needles:
+            assert n in failed[k], f"{n!r} not in {failed[k]!r}"
+    assert pl["reasons"] == [failed[k] for k in failed]
+    assert pl["plausible"] == (not want)
+    res = serve.results(d)
+    verdict = "plausible" if not want else "NOT PLAUSIBLE: " + "; ".join(pl["reasons"])
+    assert res["verdict"] == verdict
+    assert serve.summary_line(d).endswith("; " + verdict)
+
+
+def test_paper12_verdict_names_every_failed_check():
+    """The paper's cubic on paper12: a 50 m/s flat serve leaves the trunk's range of motion, loads
+    the trunk far beyond the plausible peak and the shoulder's horizontal adduction beyond twice the
+    men's mean; the values at MER cannot be shown (no elbow) and are listed as not evaluable."""
+    d = serve.solve(serve.ServeRequest.from_dict({"ball": {"speed": 50}, "aim": {"target": "T"}}))
+    pl = serve.plausibility(d)
+    _assert_reasons_by_hand(d, pl)
+    kinds = {c["check"] for c in pl["checks"] if not c["passed"]}
+    assert {"range of motion", "trunk torque", "literature"} <= kinds and not pl["plausible"]
+    assert sorted(n.split(" (")[0] for n in pl["not_evaluable"]) == sorted(
+        ["shoulder external rotation at MER", "shoulder internal rotation moment at MER", "elbow varus moment at MER"])
+    assert "trunk tilt above horizontal at impact" in pl["not_judged"]
+
+
+def test_cubic_on_arm14_is_not_plausible_with_its_loads_and_excursions():
+    """The cubic on arm14 (a woman's slice wide): the swing leaves several ranges of motion by tens
+    of degrees and the verdict says so with the numbers."""
+    req = serve.ServeRequest.from_dict({"ball": {"speed": 45, "topspin_rpm": 800, "sidespin_rpm": 2500},
+                                        "aim": {"target": "wide"}, "player": {"height": 1.70, "mass": 60, "sex": "female"},
+                                        "model": {"chain": "arm14", "law": "min_jerk"}})
+    d = serve.solve(req)
+    pl = serve.plausibility(d)
+    _assert_reasons_by_hand(d, pl)
+    assert sum(c["check"] == "range of motion" and not c["passed"] for c in pl["checks"]) >= 3
+
+
+def test_the_verdict_note_fits_under_the_axes():
+    """The note added to a design's figure lies inside the canvas, below every axes, and the axes
+    keep their size in inches (constrained layout and axes placed by hand)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from servelib.figures.style import figure
+
+    pl = {"plausible": False, "reasons": ["first reason 1.0 N m", "x" * 300]}
+    note = serve.verdict_note(pl)
+    assert note.splitlines()[0] == "Design: NOT PLAUSIBLE (2 reasons)" and len(note.splitlines()) >= 4
+    assert serve.verdict_note({"plausible": True, "reasons": []}) == "Design: plausible"
+    for layout in ("constrained", None):
+        fig, ax = figure(layout=layout)
+        ax.plot([0, 1], [0, 1])
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        h0 = ax.get_window_extent().height
+        serve.annotate_verdict(fig, note)
+        canvas.draw()
+        rend = canvas.get_renderer()
+        (txt,) = [t for t in fig.texts if t.get_gid() == "servelib-verdict"]
+        box = txt.get_window_extent(rend)
+        assert txt.get_text() == note
+        assert box.y0 >= 0 and box.y1 < ax.get_tightbbox(rend).y0
+        assert ax.get_window_extent().height == pytest.approx(h0, rel=0.02 if layout else 1e-9)
