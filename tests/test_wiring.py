@@ -19,7 +19,7 @@ import pytest
 from matplotlib.colors import to_hex
 from rerun.chunk import RrdReader
 
-from servelib import artifacts, dynamics, pipeline, recording, resultset, trajectory
+from servelib import anatomy, artifacts, dynamics, pipeline, recording, resultset, trajectory
 from servelib.precision import Precision, roundoff_bound
 from servelib.court import CourtParams
 from servelib.figures import aero as fig_aero
@@ -444,6 +444,13 @@ def test_recording_series_and_ids(written, which):
             want_v = (np.linalg.norm(sr.v_head, axis=1) if which_speed == "racket_head"
                       else np.linalg.norm(sr.launch.flight.v, axis=1))
             _close(tv[1], want_v, rtol=1e-12, atol=1e-12)
+            continue
+        if seg[0] == "moments":  # anatomical moments over the swing, N m (servelib.anatomy)
+            name, s = seg[1], seg[2]
+            sr = res.serves[s]
+            a_root = None if getattr(sr, "hip", None) is None else sr.hip.a_root(sr.t, float(sr.t[-1]))
+            want_m = getattr(anatomy.anatomical_moments(sr.model, sr.body, sr.q, sr.qd, sr.qdd, a_root), name)
+            _close(tv[1], want_m, rtol=1e-12, atol=1e-9)
             continue
         key = _classify(path)
         assert None not in key, f"series {path} names no serve, joint and quantity"
