@@ -16,14 +16,21 @@ touched. :func:`verify_set` checks ``D`` against its manifest.
 
 :class:`Publisher` publishes a staged set into ``D``:
 
+``D`` is taken at its real path (symlinks resolved) throughout: a second way to the same folder
+meets the same lock and the same staging folders.
+
 1. **Lock.** ``fcntl.flock`` on ``<parent>/.servelib-<D.name>.lock`` (non-blocking); the holder's
    pid and start time are in the file, so a second run into the same ``D`` stops with a message
    naming the first. The lock is held from before the pipeline runs until the set is published.
-2. **Recover.** Staging folders of killed runs (``.servelib-stage-<D.name>-*``) are debris: one
-   with a journal is rolled back or forward (below), then every one is removed; one line says so.
+2. **Recover.** Staging folders of killed runs into ``D`` are debris: one with a journal is rolled
+   back or forward (below), then every one is removed; one line says so. A staging folder is
+   ``D``'s when its name, parsed exactly as ``.servelib-stage-<identity>-<pid>-<rand>``, has
+   ``D.name`` as identity (``.`` for one inside ``D``): never a sibling's (``D-2``), whatever
+   characters the names hold. A manifest of ``D`` with an entry outside ``D`` is refused here.
 3. **Stage.** Every new file is written into ``<parent>/.servelib-stage-<D.name>-<pid>-<rand>/new/``
    (the parent is on ``D``'s filesystem; when ``D`` is itself a mount point the staging folder
-   is inside ``D``), each file and folder fsynced, and its ``MANIFEST.json`` last.
+   is ``D/.servelib-stage-.-<pid>-<rand>``), each file and folder fsynced, and its
+   ``MANIFEST.json`` last.
 4. **Back up.** Every file of ``D`` the swap will replace or remove is hard-linked into the
    staging folder's ``old/`` (no copy; a file that cannot be linked, e.g. an immutable one,
    fails here, before ``D`` is touched), then ``JOURNAL.json`` (what is replaced, added,
@@ -39,6 +46,16 @@ removed, the old manifest restored). Both directions are idempotent, so a recove
 turn is finished by the next one. Between the first rename and recovery, :func:`verify_set`
 reports the folder as an interrupted publication.
 
+No entry of a manifest or a journal is followed before :func:`check_entry` has found it inside
+``D`` (relative, no ``..``, no symlinked folder leading out); a damaged journal (truncated, of
+another shape, naming another destination) is not guessed at. Both raise
+:class:`DamagedSetError` naming the file, the entry and what to do, before anything is changed.
+
+Durability: every file is fsynced before the rename that publishes it, and every folder a rename
+or an unlink changed is fsynced after it: the staged files' folders and the journal's before the
+first rename into ``D``, ``D``'s folders before the manifest's rename (the commit point), ``D``
+after it, and the restored folders of a rollback before its journal is removed.
+
 The functions below that touch the disk (``_open``, ``_write``, ``_fsync``, ``_replace``,
 ``_link``, ``_unlink``, ``_rmtree``) are module attributes so that the fault tests can make any
 one of them fail; :data:`HOOK` is called at every step with the step's name.
@@ -52,6 +69,7 @@ import fcntl
 import hashlib
 import json
 import os
+import re
 import secrets
 import shutil
 import signal
@@ -86,6 +104,18 @@ class PublishError(OSError):
 
 class LockedError(OSError):
     """Another run holds the destination's lock."""
+
+
+class DamagedSetError(PublishError):
+    """A manifest or journal that cannot be followed safely: damaged, of the wrong shape, or with an
+    entry that points outside its destination. Nothing was changed; the message names the file,
+    the entry and what to do."""
+
+    def __init__(self, path: str | os.PathLike, problem: str):
+        super().__init__(errno.EINVAL, problem, str(path))
+
+    def __str__(self) -> str:
+        return f"{self.filename}: {self.strerror}"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -200,8 +230,31 @@ def manifest_bytes(manifest: dict) -> bytes:
     return (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode("utf-8")
 
 
+def check_entry(name, listed_in: str | os.PathLike, root: str | os.PathLike, remedy: str | None = None) -> str:
+    """``name`` if it is a relative POSIX path that stays inside ``root`` (no ``..``, no ``.``, no
+    empty part, not absolute, no backslash or NUL, no folder on the way that is a symlink leading
+    out of ``root``); else :class:`DamagedSetError` naming ``listed_in`` (the manifest or journal)
+    and the entry, and ``remedy`` (by default: remove the entry or the file and run again). Entries
+    of manifests and journals are checked before any of them is followed."""
+    if not isinstance(name, str) or not name:
+        raise DamagedSetError(listed_in, f"entry {name!r} is not a file name")
+    parts = name.split("/")
+    bad = (name.startswith("/") or "\\" in name or "\0" in name
+           or any(part in ("", ".", "..") for part in parts))
+    root = os.path.realpath(root)
+    if not bad:
+        parent = os.path.realpath(os.path.join(root, *parts[:-1]))
+        bad = not (parent == root or parent.startswith(root.rstrip(os.sep) + os.sep))
+    if bad:
+        remedy = remedy or "remove that entry (or the whole file) and run again"
+        raise DamagedSetError(listed_in, f"entry {name!r} points outside {root}; servelib does not follow it: "
+                              f"{remedy}")
+    return name
+
+
 def read_manifest(dest: str | os.PathLike) -> dict | None:
-    """``D/MANIFEST.json`` parsed, or None when absent; a malformed one raises ``ValueError``."""
+    """``D/MANIFEST.json`` parsed, or None when absent; a malformed one raises ``ValueError``, one
+    with an entry outside ``D`` :class:`DamagedSetError` (:func:`check_entry`)."""
     p = Path(dest) / MANIFEST
     try:
         raw = p.read_bytes()
@@ -210,6 +263,11 @@ def read_manifest(dest: str | os.PathLike) -> dict | None:
     m = json.loads(raw.decode("utf-8"))
     if not isinstance(m, dict) or m.get("format") != MANIFEST_FORMAT or not isinstance(m.get("files"), dict):
         raise ValueError(f"{p}: not a servelib manifest")
+    for name, meta in m["files"].items():
+        check_entry(name, p, dest)
+        if (not isinstance(meta, dict) or not isinstance(meta.get("sha256"), str)
+                or not isinstance(meta.get("size"), int) or isinstance(meta.get("size"), bool)):
+            raise ValueError(f"{p}: entry {name!r} lacks its size or SHA-256")
     return m
 
 
@@ -227,14 +285,35 @@ class SetStatus:
         return self.complete
 
 
+_STAGE_NAME = re.compile(re.escape(STAGE_PREFIX) + r"(?P<dest>.+)-(?P<pid>[0-9]+)-(?P<rand>[0-9a-f]{8})")
+
+
+def real_dest(dest: str | os.PathLike) -> Path:
+    """The destination's real path (symlinks resolved; ``.`` and ``x/..`` get a name and a
+    parent): what the lock, the staging folders and the journal name."""
+    return Path(os.path.realpath(dest))
+
+
+def stage_identity(dest: Path, stage_parent: Path) -> str:
+    """What a staging folder of ``dest`` (a real path) in ``stage_parent`` records in its name and
+    its journal: ``dest``'s name when it sits beside ``dest``, ``"."`` when inside it (a
+    destination that is a mount point)."""
+    return "." if stage_parent == dest else (dest.name or "root")
+
+
 def pending_stages(dest: str | os.PathLike) -> list[Path]:
-    """Staging folders of publications into ``dest`` (a live run's or a killed run's)."""
-    dest = Path(os.path.abspath(dest))
-    name = dest.name or "root"
+    """Staging folders of publications into ``dest`` (a live run's or a killed run's): the folders
+    beside ``dest`` (or inside it) whose name, parsed exactly, records ``dest``
+    (:func:`stage_identity`); never a sibling's, whatever the names hold."""
+    dest = real_dest(dest)
     found = []
     for parent in {dest.parent, dest}:
+        want = stage_identity(dest, parent)
         with contextlib.suppress(OSError):
-            found += [p for p in parent.glob(f"{STAGE_PREFIX}{name}-*") if p.is_dir()]
+            for entry in os.scandir(parent):
+                m = _STAGE_NAME.fullmatch(entry.name)
+                if m and m["dest"] == want and entry.is_dir(follow_symlinks=False):
+                    found.append(Path(entry.path))
     return sorted(found)
 
 
@@ -276,7 +355,8 @@ class DestinationLock:
     file)."""
 
     def __init__(self, dest: str | os.PathLike, option: str = "destination"):
-        self.dest = Path(os.path.abspath(dest))
+        self.given = Path(dest)
+        self.dest = real_dest(dest)  # a second way to the same folder (a symlink) meets the same lock
         self.option = option
         self.path = self.dest.parent / f".servelib-{self.dest.name or 'root'}.lock"
         self.fd = None
@@ -293,7 +373,8 @@ class DestinationLock:
                     info = json.loads(os.pread(fd, 4096, 0).decode() or "{}")
                     holder = f" (pid {info.get('pid')}, started {info.get('started')})"
                 os.close(fd)
-                raise LockedError(errno.EBUSY, f"{self.option} {self.dest} is being written by another "
+                via = "" if os.path.abspath(self.given) == str(self.dest) else f" (reached as {self.given})"
+                raise LockedError(errno.EBUSY, f"{self.option} {self.dest}{via} is being written by another "
                                   f"servelib reproduce{holder}; wait for it to finish", str(self.dest)) from None
             try:  # the file we locked must still be the one at the path
                 same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
@@ -403,10 +484,10 @@ class Publisher:
     """
 
     def __init__(self, dest: str | os.PathLike, option: str = "destination", legacy: tuple = ()):
-        self.dest = Path(os.path.abspath(dest))  # "." and "x/.." have a name and a parent
+        self.dest = real_dest(dest)  # "." and "x/.." have a name and a parent; symlinks resolved
         self.option = option
         self.legacy = tuple(legacy)  # glob patterns owned by a set written before manifests existed
-        self.lock = DestinationLock(self.dest, option)
+        self.lock = DestinationLock(dest, option)  # names the path as given in its message
         self.stage: Path | None = None
         self.committed = False
 
@@ -420,9 +501,11 @@ class Publisher:
             msg = recover(self.dest)
             if msg and progress:
                 progress(f"[servelib] {self.option} {self.dest}: {msg}")
+            self._old_manifest()  # a manifest naming files outside dest is refused before any work
             parent = _stage_parent(self.dest)
             parent.mkdir(parents=True, exist_ok=True)
-            self.stage = parent / f"{STAGE_PREFIX}{self.dest.name or 'root'}-{os.getpid()}-{secrets.token_hex(4)}"
+            self.identity = stage_identity(self.dest, parent)
+            self.stage = parent / f"{STAGE_PREFIX}{self.identity}-{os.getpid()}-{secrets.token_hex(4)}"
             self.stage.mkdir()
             self.new.mkdir()
         except BaseException:
@@ -483,7 +566,7 @@ class Publisher:
             _link(self.dest / n, backup / n)
         for d in sorted({(backup / n).parent for n in replaced + removed} | {backup}) if backup.exists() else ():
             fsync_dir(d)
-        journal = {"dest": self.dest.name, "new_manifest_sha256": hashlib.sha256(manifest_bytes(manifest)).hexdigest(),
+        journal = {"dest": self.identity, "new_manifest_sha256": hashlib.sha256(manifest_bytes(manifest)).hexdigest(),
                    "replaced": replaced, "added": added, "removed": removed, "pid": os.getpid()}
         HOOK("write-journal")
         write_bytes_durably(self.stage / (JOURNAL + ".tmp"), manifest_bytes(journal))
@@ -526,10 +609,45 @@ class Publisher:
         finish(dest, self.stage)
 
 
+def read_journal(dest: Path, stage: Path) -> dict:
+    """``stage/JOURNAL.json`` parsed and checked: an object naming ``dest`` (:func:`stage_identity`),
+    the new manifest's SHA-256 and the lists ``replaced``, ``added``, ``removed`` of entries inside
+    ``dest`` (:func:`check_entry`). A damaged one (truncated, not JSON, another shape) raises
+    :class:`DamagedSetError` naming the file and what to do; nothing is followed before."""
+    path = stage / JOURNAL
+    remedy = (f"move the staging folder {stage} out of {stage.parent} (its old/ holds the files the "
+              "interrupted run replaced) and run again")
+    try:
+        journal = json.loads(path.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise DamagedSetError(path, f"damaged journal (not valid JSON: {exc}), the interrupted publication "
+                              f"cannot be finished from it: {remedy}") from None
+    lists = ("replaced", "added", "removed")
+    sha = journal.get("new_manifest_sha256") if isinstance(journal, dict) else None
+    if (not isinstance(journal, dict) or not isinstance(sha, str) or not re.fullmatch(r"[0-9a-f]{64}", sha)
+            or not all(isinstance(journal.get(k), list) for k in lists)):
+        raise DamagedSetError(path, f"damaged journal (not an object with new_manifest_sha256, {', '.join(lists)}), "
+                              f"the interrupted publication cannot be finished from it: {remedy}")
+    if journal.get("dest") != stage_identity(dest, stage.parent):
+        raise DamagedSetError(path, f"damaged journal (it names the destination {journal.get('dest')!r}, not "
+                              f"{stage_identity(dest, stage.parent)!r}): {remedy}")
+    for k in lists:
+        for n in journal[k]:
+            check_entry(n, path, dest, remedy)
+    return journal
+
+
+def _fsync_dirs(dest: Path, names) -> None:
+    """``fsync`` the existing folders of ``dest`` that hold (or held) ``names``, and ``dest``."""
+    for d in sorted({(dest / n).parent for n in names} | {dest}, key=lambda p: -len(p.parts)):
+        if d.is_dir():
+            fsync_dir(d)
+
+
 def finish(dest: Path, stage: Path) -> None:
     """Roll a committed publication forward: remove the old set's files the new set does not
     hold (unless changed since), then the staging folder."""
-    journal = json.loads((stage / JOURNAL).read_text(encoding="utf-8"))
+    journal = read_journal(dest, stage)
     for i, n in enumerate(journal["removed"]):
         HOOK(f"remove:{i}")
         p, b = dest / n, stage / "old" / n
@@ -537,7 +655,7 @@ def finish(dest: Path, stage: Path) -> None:
             if not b.exists() or os.path.samefile(p, b):
                 _unlink(p)
     _prune_empty_dirs(dest, [n for n in journal["removed"]])
-    fsync_dir(dest)
+    _fsync_dirs(dest, journal["removed"])
     HOOK("cleanup")
     _unlink(stage / JOURNAL)  # from here on the staging folder is debris the next run removes
     with contextlib.suppress(OSError):
@@ -545,8 +663,9 @@ def finish(dest: Path, stage: Path) -> None:
 
 
 def rollback(dest: Path, stage: Path) -> None:
-    """Undo an uncommitted publication: backups renamed back, added files removed."""
-    journal = json.loads((stage / JOURNAL).read_text(encoding="utf-8"))
+    """Undo an uncommitted publication: backups renamed back, added files removed, their folders
+    fsynced, then the journal removed."""
+    journal = read_journal(dest, stage)
     new_sha = journal["new_manifest_sha256"]
     for i, n in enumerate(journal["replaced"] + journal["removed"]):
         HOOK(f"restore:{i}")
@@ -561,7 +680,7 @@ def rollback(dest: Path, stage: Path) -> None:
                 continue
             _unlink(p)
     _prune_empty_dirs(dest, journal["added"])
-    fsync_dir(dest)
+    _fsync_dirs(dest, journal["replaced"] + journal["removed"] + journal["added"])
     _unlink(stage / JOURNAL)
     _rmtree(stage)
 
@@ -569,7 +688,7 @@ def rollback(dest: Path, stage: Path) -> None:
 def rollback_or_forward(dest: Path, stage: Path) -> str:
     """Finish the publication journaled in ``stage``: forward when ``dest``'s manifest is the new
     one (committed), back otherwise. Returns ``"rolled forward"`` or ``"rolled back"``."""
-    journal = json.loads((stage / JOURNAL).read_text(encoding="utf-8"))
+    journal = read_journal(dest, stage)
     cur = dest / MANIFEST
     committed = cur.is_file() and hashlib.sha256(cur.read_bytes()).hexdigest() == journal["new_manifest_sha256"]
     if committed:
@@ -593,10 +712,10 @@ def recover(dest: str | os.PathLike) -> str:
     """Clean up after killed runs into ``dest`` (call with the lock held): finish journaled
     publications (forward or back) and remove staging folders. Returns a one-line summary, or
     ``""`` when there was nothing to do."""
-    dest = Path(os.path.abspath(dest))
+    dest = real_dest(dest)
     done = []
     for st in pending_stages(dest):
-        pid = st.name.rsplit("-", 2)[-2] if st.name.count("-") >= 2 else "?"
+        pid = _STAGE_NAME.fullmatch(st.name)["pid"]
         if (st / JOURNAL).exists():
             done.append(f"{rollback_or_forward(dest, st)} an interrupted publication (pid {pid})")
         else:
