@@ -16,6 +16,7 @@ the file and the key.
 
 from __future__ import annotations
 
+import difflib
 import os
 import tomllib
 from dataclasses import dataclass, field
@@ -34,6 +35,28 @@ EVENTS = ("MER", "impact", "peak before impact", "peak of one sign")
 GROUPS = ("men", "women", "pooled")
 #: Files in ``data/`` that are not physical inputs (the claims ledger's own schema).
 NON_PARAMETER_FILES = ("claims.toml", "replication.toml")
+#: The tables of each data file ``data/<name>.toml`` (its top level). A table not listed here, such
+#: as a misspelled ``[ball2]``, is refused by :func:`load` with a :class:`DataFileError` naming the
+#: file and the table, rather than silently never read; a new table is declared here with the code
+#: that reads it.
+TABLES = {
+    "aero": ("model", "robinson2018", "constant", "spin_decay", "integrator", "aim", "physics", "paper_fit",
+             "limits"),
+    "ball": ("ball", "air", "gravity", "limits"),
+    "body": ("subject", "de_leva", "de_leva_female", "player", "lumping", "racket", "gravity"),
+    "court": ("court", "net", "rules"),
+    "ik": ("objective", "fixed", "hip", "tolerance", "starts", "limits"),
+    "impact": ("restitution", "friction", "ball_model", "incoming"),
+    "kinematics": ("frames", "lengths", "convention", "default", "drawing"),
+    "laws": ("window", "spline", "limits", "effort", "torque", "qp", "daqp", "osqp", "clarabel", "plausibility",
+             "events"),
+    "literature": ("fleisig2003", "elliott2003", "reid2007", "wrist_strength"),
+    "paper": ("serve", "targets", "figure1", "claims"),
+    "pipeline": ("sampling", "recipe", "replay"),
+    "serve": ("request", "plausibility", "limits"),
+    "trajectory": ("preparation", "joints", "swing_time", "evaluation", "physiology"),
+    "uncertainty": ("inputs", "study"),
+}
 
 
 def data_dir() -> Path:
@@ -199,20 +222,35 @@ def read_toml(path: str | os.PathLike, what: str = "data file") -> tuple[dict, s
         raise DataFileError(f"{path}: cannot read the {what}: {exc.strerror or exc}") from exc
 
 
-def read_data_file(path: str | os.PathLike) -> DataFile:
-    """Parse and validate one data file (any path). Raises :class:`DataFileError` on any defect."""
+def check_tables(raw: dict, path: Path, known: tuple[str, ...]) -> None:
+    """:class:`DataFileError` naming ``path`` and the first top-level table of ``raw`` that is not
+    in ``known`` (with the closest known name, if any)."""
+    for name in raw:
+        if name not in known:
+            close = difflib.get_close_matches(name, known, n=1)
+            hint = f" (did you mean [{close[0]}]?)" if close else ""
+            raise DataFileError(f"{path.name}: unknown table [{name}]{hint}; the tables of {path.name} are "
+                                f"{', '.join(known)}")
+
+
+def read_data_file(path: str | os.PathLike, tables: tuple[str, ...] | None = None) -> DataFile:
+    """Parse and validate one data file (any path); with ``tables``, its top-level tables must be
+    among them (:func:`check_tables`). Raises :class:`DataFileError` on any defect."""
     path = Path(path)
     raw, _ = read_toml(path)
+    if tables is not None:
+        check_tables(raw, path, tables)
     return DataFile(path, _flatten(raw, path))
 
 
 @lru_cache(maxsize=None)
-def _load_cached(path: str, mtime_ns: int, size: int) -> DataFile:
-    return read_data_file(path)
+def _load_cached(path: str, mtime_ns: int, size: int, name: str) -> DataFile:
+    return read_data_file(path, TABLES.get(name))
 
 
 def load(name: str) -> DataFile:
-    """Load ``data/<name>.toml`` (cached while the file is unchanged)."""
+    """Load ``data/<name>.toml`` (cached while the file is unchanged); its tables are checked
+    against :data:`TABLES`."""
     path = data_dir() / f"{name}.toml"
     try:
         st = path.stat()
@@ -220,7 +258,7 @@ def load(name: str) -> DataFile:
         raise DataFileError(f"{path}: data file not found") from exc
     if not path.is_file():
         raise DataFileError(f"{path}: not a file (a data file is UTF-8 TOML)")
-    return _load_cached(str(path), st.st_mtime_ns, st.st_size)
+    return _load_cached(str(path), st.st_mtime_ns, st.st_size, name)
 
 
 def all_entries() -> list[tuple[str, Entry]]:
@@ -229,5 +267,5 @@ def all_entries() -> list[tuple[str, Entry]]:
     for p in sorted(data_dir().glob("*.toml")):
         if p.name in NON_PARAMETER_FILES:
             continue
-        rows.extend((p.stem, e) for e in read_data_file(p).entries.values())
+        rows.extend((p.stem, e) for e in read_data_file(p, TABLES.get(p.stem)).entries.values())
     return rows

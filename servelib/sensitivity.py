@@ -37,7 +37,7 @@ from threadpoolctl import threadpool_limits
 
 from servelib import batch, ledger
 from servelib.errors import DataFileError, InputError
-from servelib.params import data_dir, read_data_file
+from servelib.params import TABLES, data_dir, read_data_file
 
 METHODS = ("sobol", "morris")
 DISTRIBUTIONS = {"uniform": 2, "normal": 2, "truncnormal": 4}
@@ -81,7 +81,7 @@ def load_distributions(mode: str | None = None, path: str | os.PathLike | None =
     spread <= 0, low >= high, or an unknown input name.
     """
     path = Path(path) if path is not None else data_dir() / "uncertainty.toml"
-    d = read_data_file(path)
+    d = read_data_file(path, TABLES["uncertainty"])
     names = []
     for k in d.keys("inputs."):
         n = k.split(".")[1]

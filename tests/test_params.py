@@ -121,3 +121,39 @@ def test_load_rereads_a_file_that_changed(tmp_path, monkeypatch):
     st = p.stat()
     os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # a later mtime, whatever the clock's step
     assert load("y").number("a.m", "kg") == 2.0
+
+
+@pytest.mark.parametrize("name, table, match", [
+    ("aero", "ball2", r"aero.toml: unknown table \[ball2\]; the tables of aero.toml are model, "),
+    ("ball", "limts", r"ball.toml: unknown table \[limts\] \(did you mean \[limits\]\?\)"),
+    ("literature", "reid2070", r"literature.toml: unknown table \[reid2070\] \(did you mean \[reid2007\]\?\)"),
+])
+def test_a_misspelled_table_is_refused_naming_file_and_table(data_copy, name, table, match):
+    from servelib.aero.coefficients import AeroParams, BallParams
+
+    path = data_copy / f"{name}.toml"
+    good = path.read_text()
+    path.write_text(good + f'\n[{table}]\nmass = {{ value = 0.058, unit = "kg", origin = "assumption", source = "s" }}\n')
+    with pytest.raises(DataFileError, match=match):
+        load(name)
+    if name in ("aero", "ball"):  # what a stage sees
+        with pytest.raises(DataFileError, match=match):
+            (AeroParams if name == "aero" else BallParams).from_data()
+    path.write_text(good)
+    assert load(name).path == path  # the fix: the file loads again
+
+
+def test_every_parameter_file_declares_exactly_its_tables():
+    """Each data/*.toml that holds inputs has its tables declared (so a new file or table cannot
+    go unchecked), and no declaration names a file that is not there."""
+    import tomllib
+    from pathlib import Path
+
+    from servelib.params import NON_PARAMETER_FILES, TABLES
+
+    files = sorted(p for p in (Path(__file__).resolve().parent.parent / "data").glob("*.toml")
+                   if p.name not in NON_PARAMETER_FILES)
+    assert sorted(p.stem for p in files) == sorted(TABLES)
+    for p in files:
+        assert set(tomllib.loads(p.read_text())) <= set(TABLES[p.stem]), p.name
+        load(p.stem)
