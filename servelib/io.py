@@ -265,6 +265,8 @@ def read_manifest(dest: str | os.PathLike) -> dict | None:
         raise ValueError(f"{p}: not a servelib manifest")
     for name, meta in m["files"].items():
         check_entry(name, p, dest)
+        if name == MANIFEST:
+            raise DamagedSetError(p, f"entry {name!r} lists the manifest itself; remove that entry and run again")
         if (not isinstance(meta, dict) or not isinstance(meta.get("sha256"), str)
                 or not isinstance(meta.get("size"), int) or isinstance(meta.get("size"), bool)):
             raise ValueError(f"{p}: entry {name!r} lacks its size or SHA-256")

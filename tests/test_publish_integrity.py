@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from servelib import cli, io
-from test_faults import NEW, NEW2, OLD, _files, _publish, _recover, _setup, _state
+from test_faults import FOREIGN, NEW, NEW2, OLD, _files, _publish, _recover, _setup, _state
 
 OTHER_OLD = {"results.json": b'{"set": "sibling old"}\n', "figures/s.png": b"sibling" * 30}
 OTHER_NEW = {"results.json": b'{"set": "sibling new"}\n', "figures/s.png": b"SIBLING" * 40,
@@ -156,6 +156,15 @@ def test_a_manifest_entry_outside_the_destination_is_refused(tmp_path, how):
     manifest.write_bytes(io.manifest_bytes(m))
     _publish(dest, NEW)
     assert victim.read_bytes() == b"not servelib's\n" and io.verify_set(dest).complete
+
+
+def test_a_manifest_that_lists_itself_is_refused(tmp_path):
+    dest = _setup(tmp_path)
+    _add_manifest_entry(dest, io.MANIFEST, dest / "claims.md")
+    with pytest.raises(io.DamagedSetError, match=re.escape(f"{dest / io.MANIFEST}: entry 'MANIFEST.json' "
+                                                           "lists the manifest itself")):
+        _publish(dest, NEW)
+    assert _files(dest) == {**OLD, **FOREIGN}
 
 
 def test_a_journal_entry_outside_the_destination_is_refused(tmp_path, monkeypatch):
