@@ -314,6 +314,10 @@ def test_publish_fsyncs_each_file_before_its_rename_and_the_folders_after(tmp_pa
     # the journal is removed only once the commit is durable
     gone = next(i for i, e in enumerate(events) if e == ("unlink", os.path.join(stage, io.JOURNAL)))
     assert _last(events, "fsync-dir", d, gone) > manifest
+    # and the old set's files the new one drops are removed, durably, before the journal
+    removed = [i for i, e in enumerate(events[:gone]) if e[0] == "unlink" and e[1].startswith(d + "/")]
+    assert [os.path.relpath(events[i][1], d) for i in removed] == ["figures/only_old.png"]
+    assert all(_last(events, "fsync-dir", os.path.dirname(events[i][1]), gone) > i for i in removed)
 
 
 def test_rollback_fsyncs_the_restored_folders_before_dropping_the_journal(tmp_path, monkeypatch):
