@@ -46,7 +46,7 @@ removed, the old manifest restored). Both directions are idempotent, so a recove
 turn is finished by the next one. Between the first rename and recovery, :func:`verify_set`
 reports the folder as an interrupted publication.
 
-No entry of a manifest or a journal is followed before :func:`check_entry` has found it inside
+No entry of a manifest or a journal is followed before :func:`check_entries` has found it inside
 ``D`` (relative, no ``..``, no symlinked folder leading out); a damaged journal (truncated, of
 another shape, naming another destination) is not guessed at. Both raise
 :class:`DamagedSetError` naming the file, the entry and what to do, before anything is changed.
@@ -230,31 +230,35 @@ def manifest_bytes(manifest: dict) -> bytes:
     return (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode("utf-8")
 
 
-def check_entry(name, listed_in: str | os.PathLike, root: str | os.PathLike, remedy: str | None = None) -> str:
-    """``name`` if it is a relative POSIX path that stays inside ``root`` (no ``..``, no ``.``, no
-    empty part, not absolute, no backslash or NUL, no folder on the way that is a symlink leading
-    out of ``root``); else :class:`DamagedSetError` naming ``listed_in`` (the manifest or journal)
-    and the entry, and ``remedy`` (by default: remove the entry or the file and run again). Entries
-    of manifests and journals are checked before any of them is followed."""
-    if not isinstance(name, str) or not name:
-        raise DamagedSetError(listed_in, f"entry {name!r} is not a file name")
-    parts = name.split("/")
-    bad = (name.startswith("/") or "\\" in name or "\0" in name
-           or any(part in ("", ".", "..") for part in parts))
+def check_entries(names, listed_in: str | os.PathLike, root: str | os.PathLike, remedy: str | None = None) -> None:
+    """Check that every name of ``names`` is a relative POSIX path that stays inside ``root`` (no
+    ``..``, no ``.``, no empty part, not absolute, no backslash or NUL, no folder on the way that
+    is a symlink leading out of ``root``); else :class:`DamagedSetError` naming ``listed_in`` (the
+    manifest or journal) and the entry, and ``remedy`` (by default: remove the entry or the file
+    and run again). Entries of manifests and journals are checked before any of them is followed."""
     root = os.path.realpath(root)
-    if not bad:
-        parent = os.path.realpath(os.path.join(root, *parts[:-1]))
-        bad = not (parent == root or parent.startswith(root.rstrip(os.sep) + os.sep))
-    if bad:
-        remedy = remedy or "remove that entry (or the whole file) and run again"
-        raise DamagedSetError(listed_in, f"entry {name!r} points outside {root}; servelib does not follow it: "
-                              f"{remedy}")
-    return name
+    inside = {}  # folder (relative) -> whether its real path is inside root
+    for name in names:
+        if not isinstance(name, str) or not name:
+            raise DamagedSetError(listed_in, f"entry {name!r} is not a file name")
+        parts = name.split("/")
+        bad = (name.startswith("/") or "\\" in name or "\0" in name
+               or any(part in ("", ".", "..") for part in parts))
+        if not bad:
+            folder = "/".join(parts[:-1])
+            if folder not in inside:
+                real = os.path.realpath(os.path.join(root, folder)) if folder else root
+                inside[folder] = real == root or real.startswith(root.rstrip(os.sep) + os.sep)
+            bad = not inside[folder]
+        if bad:
+            remedy = remedy or "remove that entry (or the whole file) and run again"
+            raise DamagedSetError(listed_in, f"entry {name!r} points outside {root}; servelib does not follow "
+                                  f"it: {remedy}")
 
 
 def read_manifest(dest: str | os.PathLike) -> dict | None:
     """``D/MANIFEST.json`` parsed, or None when absent; a malformed one raises ``ValueError``, one
-    with an entry outside ``D`` :class:`DamagedSetError` (:func:`check_entry`)."""
+    with an entry outside ``D`` :class:`DamagedSetError` (:func:`check_entries`)."""
     p = Path(dest) / MANIFEST
     try:
         raw = p.read_bytes()
@@ -263,8 +267,8 @@ def read_manifest(dest: str | os.PathLike) -> dict | None:
     m = json.loads(raw.decode("utf-8"))
     if not isinstance(m, dict) or m.get("format") != MANIFEST_FORMAT or not isinstance(m.get("files"), dict):
         raise ValueError(f"{p}: not a servelib manifest")
+    check_entries(m["files"], p, dest)
     for name, meta in m["files"].items():
-        check_entry(name, p, dest)
         if name == MANIFEST:
             raise DamagedSetError(p, f"entry {name!r} lists the manifest itself; remove that entry and run again")
         if (not isinstance(meta, dict) or not isinstance(meta.get("sha256"), str)
@@ -614,7 +618,7 @@ class Publisher:
 def read_journal(dest: Path, stage: Path) -> dict:
     """``stage/JOURNAL.json`` parsed and checked: an object naming ``dest`` (:func:`stage_identity`),
     the new manifest's SHA-256 and the lists ``replaced``, ``added``, ``removed`` of entries inside
-    ``dest`` (:func:`check_entry`). A damaged one (truncated, not JSON, another shape) raises
+    ``dest`` (:func:`check_entries`). A damaged one (truncated, not JSON, another shape) raises
     :class:`DamagedSetError` naming the file and what to do; nothing is followed before."""
     path = stage / JOURNAL
     remedy = (f"move the staging folder {stage} out of {stage.parent} (its old/ holds the files the "
@@ -633,9 +637,7 @@ def read_journal(dest: Path, stage: Path) -> dict:
     if journal.get("dest") != stage_identity(dest, stage.parent):
         raise DamagedSetError(path, f"damaged journal (it names the destination {journal.get('dest')!r}, not "
                               f"{stage_identity(dest, stage.parent)!r}): {remedy}")
-    for k in lists:
-        for n in journal[k]:
-            check_entry(n, path, dest, remedy)
+    check_entries([n for k in lists for n in journal[k]], path, dest, remedy)
     return journal
 
 
