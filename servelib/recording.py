@@ -644,9 +644,11 @@ def _stand_in_at(hip) -> list[dict]:
     return caps
 
 
-def _log_serve(rec, name: str, d: ServeRecordingData, face_half: RacketFace, longest: float | None = None) -> None:
+def _log_serve(rec, name: str, d: ServeRecordingData, face_half: RacketFace, longest: float | None = None,
+               slot: tuple = (0, 1)) -> None:
     """Log one serve; ``longest``: the longest swing duration in the file, s (the shorter swings
-    hold their first pose from ``time_to_impact = -longest`` on)."""
+    hold their first pose from ``time_to_impact = -longest`` on); ``slot``: the serve's place
+    ``(k, of)`` among the file's serves (its bars in the per-joint peaks)."""
     s = dict(strict=True)
     rgb = _rgb(name, d)
     n, T = d.t.size, d.T
@@ -720,6 +722,16 @@ def _log_serve(rec, name: str, d: ServeRecordingData, face_half: RacketFace, lon
                                                      show_labels=True), **s)
     rec.reset_time()
     _log_series(rec, name, d, idx, rgb)
+    _log_peaks(rec, name, d, rgb, *slot)
+
+
+def _log_peaks(rec, name: str, d: ServeRecordingData, rgb, k: int = 0, of: int = 1) -> None:
+    """The peak |total torque| of each joint over the swing, N m, as bars at the joint numbers
+    1..n (static; serve ``k`` of ``of`` side by side within each joint's unit width)."""
+    w = 0.8 / of
+    x = np.arange(1, d.tau.shape[1] + 1) - 0.4 + w * (k + 0.5)
+    rec.log(f"peaks/{name}", rr.BarChart(np.max(np.abs(d.tau), axis=0), color=rgb, abscissa=x, widths=w),
+            static=True, strict=True)
 
 
 def _log_series(rec, name: str, d: ServeRecordingData, idx: list, rgb) -> None:
@@ -941,11 +953,13 @@ def _info_tabs() -> rrb.Tabs:
 
 
 def _plots_tabs(moments=()) -> rrb.Tabs:
-    """The speeds plot (its legend where the curves are not) and one plot per anatomical moment."""
+    """The speeds plot (its legend where the curves are not), one plot per anatomical moment and the
+    per-joint peak torques (bars)."""
     speeds = rrb.TimeSeriesView(origin="speeds", name="speeds (m/s): racket head, ball",
                                 plot_legend=rrb.PlotLegend(corner=getattr(rrb.Corner2D, SPEEDS_LEGEND)))
     views = [rrb.TimeSeriesView(origin=f"moments/{m}", name=f"{m.replace('_', ' ')} moment (N m)") for m in moments]
-    return rrb.Tabs(speeds, *views, active_tab=0, name="speeds and anatomical moments")
+    peaks = rrb.BarChartView(origin="peaks", name="peak |torque| per joint (N m; joints 1..n)")
+    return rrb.Tabs(speeds, *views, peaks, active_tab=0, name="speeds, anatomical moments and peaks")
 
 
 def build_blueprint(serves: list[str], centers: dict, bounce=None, layout: ChainLayout | None = None,
@@ -1053,8 +1067,8 @@ def recording_bytes(name: str, serves: dict, mode: str, static_args: tuple, face
             rec.send_recording_name(f"servelib {name} ({mode} mode)")
             _log_static(rec, list(serves), mode, *static_args, court, serves)
             longest = max(d.T for d in serves.values())
-            for s, d in serves.items():
-                _log_serve(rec, s, d, face_half, longest)
+            for k, (s, d) in enumerate(serves.items()):
+                _log_serve(rec, s, d, face_half, longest, slot=(k, len(serves)))
             rec.flush()
             data = mem.drain_as_bytes()
     finally:

@@ -137,7 +137,7 @@ def _expected_paths(names):
         p |= {f"/world/{s}/body/stand_in", f"{racket}/face", f"{racket}/strings", f"{torso}/head", f"{torso}/head/nose"}
         p |= {f"/world/{s}/{e}" for e in ("joints", "joint_axes", "racket/normal", "racket/velocity",
                                           "racket/path", "ball", "ball/path", "events/impact", "events/bounce")}
-        p |= {f"/speeds/racket_head/{s}", f"/speeds/ball/{s}"}
+        p |= {f"/speeds/racket_head/{s}", f"/speeds/ball/{s}", f"/peaks/{s}"}
         for j in range(1, 13):
             p.add(f"/angles/theta{j}/{s}")
             p |= {f"/torques/theta{j}/{s}/{part}" for part in recording.TORQUE_PARTS}

@@ -492,3 +492,27 @@ def test_recording_ball_paths(written):
                     _close(pts, ref, atol=1e-6)  # stored as float32
                     found += 1
         assert found >= 1, f"no ball path of {s}"
+
+
+@pytest.mark.parametrize("which", ["flat", "all"])
+def test_recording_peaks_are_each_joints_largest_torque(written, which):
+    """The per-joint peaks view: one bar per joint at its number (serves side by side inside the
+    joint's unit width), height max_t |tau_j(t)| of the serve's total torque, N m."""
+    mode, res, _, _, rec, _ = written
+    serves = SERVES if which == "all" else (which,)
+    store = RrdReader(rec / f"serve_{which}.rrd").store()
+    for k, s in enumerate(serves):
+        path = f"/peaks/{s}"
+        (c,) = [c for c in store.stream().filter(content=path, is_static=True).to_chunks() if c.entity_path == path]
+        rb = c.to_record_batch()
+        values = np.array(rb.column("BarChart:values").to_pylist()[0][0]["buffer"])
+        x = np.array(rb.column("BarChart:abscissa").to_pylist()[0][0]["buffer"])
+        tau = res.serves[s].torques.tau
+        _close(values, np.max(np.abs(tau), axis=0), rtol=1e-12, atol=1e-12)
+        assert np.all(np.abs(x - np.arange(1, tau.shape[1] + 1)) < 0.4)      # inside joint j's unit width
+        assert np.all(np.diff(x) == pytest.approx(1.0))
+    if len(serves) > 1:   # side by side: the serves' bars of one joint do not share a place
+        xs = [np.array([c for c in store.stream().filter(content=f"/peaks/{s}", is_static=True).to_chunks()
+                        if c.entity_path == f"/peaks/{s}"][0].to_record_batch().column("BarChart:abscissa")
+                       .to_pylist()[0][0]["buffer"])[0] for s in serves]
+        assert len(set(np.round(xs, 9))) == len(serves)
