@@ -48,7 +48,8 @@ from servelib.params import load, read_toml
 CHAINS = chain_names()
 #: Trajectory laws a request may name (:data:`servelib.laws.LAWS`: Sec. 4's cubic and the plausible swings).
 LAWS = tuple(laws.LAWS)
-#: Named targets (``data/paper.toml`` ``targets``: the paper's deuce-court points).
+#: Named targets (:func:`named_target`: inside the service box, ``data/serve.toml`` [targets]) and
+#: the paper's corresponding points (``data/paper.toml`` [targets], the paper's serves only).
 TARGETS = {"wide": "wide", "body": "body", "T": "t_zone"}
 COURTS = ("deuce", "ad")
 RPM = 2.0 * math.pi / 60.0  # rad/s per rpm (a unit conversion)
@@ -83,6 +84,17 @@ def speed_max() -> float:
 def _speed_range() -> str:
     v = speed_max()
     return f"(0, {v:g}] m/s = (0, {v / KMH:.0f}] km/h"
+
+
+def speed_echo(value) -> str | None:
+    """The request's speed as it was given beside its SI value when given in km/h:
+    ``"150 km/h (41.67 m/s)"``; ``None`` for a speed given in m/s (the SI number says it all)."""
+    v = _speed(value)
+    if isinstance(value, str):
+        m = re.fullmatch(r"\s*([-+0-9.eE]+)\s*(m/s|km/h|kmh|kph)?\s*", value)
+        if m.group(2) in ("km/h", "kmh", "kph"):
+            return f"{float(m.group(1)):g} km/h ({v:.2f} m/s)"
+    return None
 
 
 def _speed(value) -> float:
@@ -176,6 +188,9 @@ class ServeRequest:
     name, kind : str
         A label for the artifacts; ``kind`` (``flat``/``slice``/``kick``) the figure style,
         by default from the spin (``data/serve.toml`` ``request.flat_spin_max``).
+    speed_given : str or None
+        The speed as the request gave it when not in m/s (:func:`speed_echo`,
+        ``"150 km/h (41.67 m/s)"``), echoed in ``results.json`` and the summary line.
     """
 
     speed: float
@@ -192,6 +207,7 @@ class ServeRequest:
     T: float | None = None
     name: str = "serve"
     kind: str = ""
+    speed_given: str | None = None
 
     def __post_init__(self):
         a = aero.AeroParams.from_data()
@@ -229,6 +245,8 @@ class ServeRequest:
             object.__setattr__(self, "kind", spin_kind(self.spin))
         if self.kind not in aero.SERVES:
             raise InputError(f"label kind must be one of {aero.SERVES}, got {self.kind!r}")
+        if self.speed_given is not None and not isinstance(self.speed_given, str):
+            raise InputError(f"speed_given must be a string or None, got {self.speed_given!r}")
         if not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", str(self.name)):
             raise InputError(f"label name must be 1-64 letters, digits, '_', '.', '-', got {self.name!r}")
 
@@ -269,7 +287,8 @@ class ServeRequest:
         player = body.Player(height=_bounded("player height", pl.get("height", subject.height), *h, "m"),
                              mass=_bounded("player mass", pl.get("mass", subject.mass), *m, "kg"),
                              sex=pl.get("sex", "male"), hand=pl.get("hand", "right"))
-        return cls(speed=_speed(ball["speed"]), spin=spin, aim=point, court=court, target=target,
+        return cls(speed=_speed(ball["speed"]), speed_given=speed_echo(ball["speed"]), spin=spin, aim=point,
+                   court=court, target=target,
                    contact=con.get("point"), contact_offset=con.get("offset"),
                    stance=d.get("stance", {}).get("offset"), player=player, chain=mod.get("chain", DEFAULT_CHAIN),
                    law=mod.get("law", "paper"), T=mod.get("T"), name=lab.get("name", "serve"),
@@ -327,9 +346,13 @@ class ServeRequest:
             tab[k] = v
         return cls.from_dict(d, where=Path(args.request).name if getattr(args, "request", None) else "request")
 
+    def speed_text(self) -> str:
+        """The speed as requested beside SI (``"150 km/h (41.67 m/s)"``), or ``"<v> m/s"``."""
+        return self.speed_given if self.speed_given else f"{self.speed:g} m/s"
+
     def as_dict(self) -> dict:
         """The request as resolved (SI units, paper-frame spin, fixed-court-frame points)."""
-        return {"speed": float(self.speed), "spin": self.spin.tolist(),
+        return {"speed": float(self.speed), "speed_requested": self.speed_text(), "spin": self.spin.tolist(),
                 "spin_rpm": float(np.linalg.norm(self.spin) / RPM), "aim_point": self.aim.tolist(),
                 "target": self.target, "court": self.court,
                 "contact": None if self.contact is None else self.contact.tolist(),
@@ -369,14 +392,22 @@ def spin_kind(spin) -> str:
 
 
 def named_target(target: str, court: str) -> np.ndarray:
-    """Court point ``(x, y)`` (m, fixed court frame) of a named target on ``court``: the paper's
-    deuce-court points (``data/paper.toml`` ``targets``), mirrored ``x -> -x`` for the ad court."""
+    """Court point ``(x, y)`` (m, fixed court frame) of a named target on ``court``, derived from the
+    service box's lines (``data/court.toml``) and ``data/serve.toml`` [targets]: ``margin`` short of
+    the service line; across the box, ``margin`` inside the singles sideline (``wide``), ``margin``
+    off the centre service line (``T``) or ``body_fraction`` of the half width from it (``body``).
+    On the deuce court the box lies at ``x < 0`` (diagonally across from a server at ``x > 0``),
+    mirrored ``x -> -x`` for the ad court."""
     if target not in TARGETS:
         raise InputError(f"aim target must be one of {tuple(TARGETS)}, got {target!r}")
     if court not in COURTS:
         raise InputError(f"aim court must be one of {COURTS}, got {court!r}")
-    p = load("paper").array(f"targets.{TARGETS[target]}", "m", (3,), -50.0, 50.0)[:2]
-    return p * np.array([1.0 if court == "deuce" else -1.0, 1.0])
+    c, t = CourtParams.from_data(), load("serve")
+    h = c.singles_half_width
+    m = t.number("targets.margin", "m", 0.0, 0.25 * (c.service_line_y - c.net_y))
+    f = t.number("targets.body_fraction", "1", 0.0, 1.0)
+    x = {"wide": h - m, "body": f * h, "T": m}[target]
+    return np.array([-x if court == "deuce" else x, c.service_line_y - m])
 
 
 # --------------------------------------------------------------------------------------------------
@@ -427,7 +458,7 @@ class Design:
 
 def describe(req: ServeRequest) -> str:
     """``"kick at 40 m/s to (-0.10, 23.29)"``: the request in one phrase, for messages."""
-    return f"{req.kind} at {req.speed:g} m/s to {_fmt_point(req.aim)}"
+    return f"{req.kind} at {req.speed_text()} to {_fmt_point(req.aim)}"
 
 
 def chain_for(req: ServeRequest):
@@ -1114,6 +1145,88 @@ def impact_posture_inputs(r: pipeline.ServeResult) -> dict:
                           "weight": float(w[j - 1]), "source": spec.entries["ik.held"].source} for j in held}
 
 
+#: The per-serve fields of ``results.json`` that describe the paper's cubic swing (its duration
+#: rule, its KKT fit and the fit's sweep over T, the QP cross-check): left out of the entry of a
+#: design on another law, whose own swing :func:`swing_record` describes.
+CUBIC_FIELDS = ("T_rule", "kkt_residual", "kkt_multipliers", "kkt_residual_sweep", "solver_agreement")
+
+
+def _json_scalar(v):
+    """``v`` as a JSON number, bool or string when it is one (numpy scalars too), else ``None``."""
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, str):
+        return v
+    return None
+
+
+def how_T_was_chosen(d: Design) -> str:
+    """How the swing's duration was chosen, in words (``data/trajectory.toml`` for the cubic,
+    ``data/laws.toml`` window and torque.T_rule for the other laws)."""
+    r, req = d.result, d.request
+    if req.T is not None:
+        return "requested (model.T)"
+    if r.law_result is None:
+        return f"the cubic's rule {r.swing_time.rule!r} (data/trajectory.toml)"
+    if r.law_result.info.get("T_grid") is not None:
+        n = len(r.law_result.info["T_grid"]["T"])
+        return f"the {req.law} law's least cost on the {n}-point window grid (data/laws.toml [window])"
+    return "the effort law's choice, its least cost on the window grid (data/laws.toml torque.T_rule = effort)"
+
+
+def limit_excess(d: Design) -> dict:
+    """How far the swing's samples leave the chain's ranges of motion (rad) and the player's joint
+    speed caps (rad/s, :class:`servelib.laws.LawSettings` for the player's sex): the largest excess
+    over the samples of the result (0 inside) and the joint where it occurs."""
+    r = d.result
+    p = ik.IKParams.for_model(r.model)
+    rom = np.maximum(np.max(r.q - p.upper, axis=0), np.max(p.lower - r.q, axis=0))
+    tp = trajectory.TrajectoryParams.for_model(r.model, sex=d.request.player.sex)
+    caps = laws.LawSettings.from_data(r.model, traj=tp).speed_cap
+    over = np.where(np.isfinite(caps), np.max(np.abs(r.qd), axis=0) - np.where(np.isfinite(caps), caps, 0.0), -np.inf)
+    j, k = int(np.argmax(rom)), int(np.argmax(over))
+    return {"range_of_motion_rad": max(0.0, float(rom[j])),
+            "range_of_motion_joint": f"theta{j + 1}" if rom[j] > 0 else None,
+            "speed_cap_rad_s": max(0.0, float(over[k])) if np.isfinite(over[k]) else 0.0,
+            "speed_cap_joint": f"theta{k + 1}" if over[k] > 0 else None}
+
+
+def swing_record(d: Design) -> dict:
+    """``results.json`` ``swing``: the swing the design used. ``{"law", "T", "T_chosen_by", "solver",
+    "status", "iterations", "stop", "tolerances", "cost", "cost_name", "residuals", "limit_excess",
+    "diagnostics", "T_grid"}``: for the paper's cubic the closed form's KKT residual and its rule; for
+    another law (:mod:`servelib.laws`) the law's own solver, status, iteration count, stop reason,
+    boundary residuals (``q(0) - theta^I``, ``q(T) - theta^f`` rad, ``J dq/dt(T) - v`` m/s) and the
+    scalar entries of its ``info`` (QP iterations, external-rotation rounds and violation, ...)."""
+    r, req = d.result, d.request
+    excess = limit_excess(d)
+    if r.law_result is None:
+        sw = r.swing
+        return {"law": "paper", "T": float(sw.T), "T_chosen_by": how_T_was_chosen(d), "T_rule": r.swing_time.rule,
+                "solver": "closed form KKT (Sec. 4)", "status": "solved", "iterations": 0, "stop": "closed form",
+                "tolerances": {}, "cost": None, "cost_name": None,
+                "residuals": {"kkt_residual": float(sw.kkt.residual),
+                              "impact_velocity_m_s": float(np.linalg.norm(r.v_head[-1] - r.posture.racket.v_racket_W))},
+                "limit_excess": excess, "diagnostics": {}, "T_grid": None}
+    L = r.law_result
+    info = {k: _json_scalar(v) for k, v in L.info.items() if _json_scalar(v) is not None}
+    grid = L.info.get("T_grid")
+    return {"law": L.law, "T": float(L.T), "T_chosen_by": how_T_was_chosen(d), "solver": L.solver,
+            "status": L.status, "iterations": int(L.iterations),
+            "stop": str(L.info.get("stop", L.status)),
+            "tolerances": {k: _json_scalar(v) for k, v in L.tolerances.items()},
+            "cost": float(L.cost), "cost_name": L.cost_name,
+            "residuals": {"q_initial_rad": float(np.max(np.abs(L.residual_q0))),
+                          "q_final_rad": float(np.max(np.abs(L.residual_qT))),
+                          "impact_velocity_m_s": float(np.linalg.norm(L.residual_v))},
+            "limit_excess": excess, "diagnostics": info,
+            "T_grid": None if grid is None else {"T": pipeline._list(grid["T"]), "cost": pipeline._list(grid["cost"])}}
+
+
 def results(d: Design, provenance: dict | None = None) -> dict:
     """``results.json`` of a design: ``{"mode": "design", "frame", "request", "player",
     "bounce_point_court", "serves": {name: <reproduce's per-serve entry>}}`` (``paper/README.md``).
@@ -1122,6 +1235,8 @@ def results(d: Design, provenance: dict | None = None) -> dict:
     r, pl = d.result, plausibility(d)
     entry = pipeline.serve_entry(r, {"paper": None, "physics": None,
                                      "physics_mode": pipeline._list(r.launch.launch_velocity)})
+    if r.law_result is not None:
+        entry = {k: v for k, v in entry.items() if k not in CUBIC_FIELDS} | {"law": r.law_result.law}
     out = {"mode": "design", "chain": r.model.name,
            "frame": ("paper frame: x toward the server's dominant side, y toward the net, z up; the "
                      "request's court points are mirrored x -> -x for a left-hander"),
@@ -1136,6 +1251,7 @@ def results(d: Design, provenance: dict | None = None) -> dict:
            "verdict": verdict(pl),
            "warnings": list(d.warnings),
            "impact_posture_inputs": impact_posture_inputs(r),
+           "swing": swing_record(d),
            "serves": {d.request.name: entry}}
     if provenance is not None:
         out["provenance"] = provenance
@@ -1302,7 +1418,8 @@ def write_design(d: Design, out, *, figures: bool = True, recording: bool = True
 
 def command_line(req: ServeRequest) -> str:
     """The canonical command recorded in the artifacts."""
-    return "servelib serve " + " ".join(f"{k}={v}" for k, v in req.as_dict().items() if v is not None)
+    return "servelib serve " + " ".join(f"{k}={v}" for k, v in req.as_dict().items()
+                                        if v is not None and k != "speed_requested")
 
 
 def design(request: ServeRequest, out, *, figures: bool = True, recording: bool = True, pdf: bool = False,
@@ -1347,7 +1464,8 @@ def summary_line(d: Design) -> str:
     net = r.launch.judgement.net_clearance
     head = (f"{d.what} ({req.player.height:.2f} m, {req.player.mass:.0f} kg, {req.player.sex}, "
             f"{req.player.hand}-handed, {req.court} court): bounces at {_fmt_point(b)} m, clears the net by "
-            f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s, "
+            f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s"
+            f"{'' if r.law_result is None else f' ({r.law_result.law} law)'}, "
             f"hip {r.posture.ik.hip_height:.2f} m, racket head "
             f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; ")
     said = "; " + verdict(plausibility(d))

@@ -203,7 +203,7 @@ def test_cli_writes_the_reproduce_schema(tmp_path, capsys):
     f.write_text('[ball]\nspeed = 60\n[aim]\ntarget = "T"\n[player]\nheight = 2.0\nmass = 90\n', encoding="utf-8")
     out = tmp_path / "out"
     assert cli.main(["serve", str(f), "--out", str(out)]) == 0
-    assert "flat at 60 m/s to (-0.10, 18.29)" in capsys.readouterr().out
+    assert "flat at 60 m/s to (-0.10, 18.18)" in capsys.readouterr().out
     res = json.loads((out / "results.json").read_text(encoding="utf-8"))
     from servelib import resultset
 
@@ -863,3 +863,73 @@ def test_the_verdict_note_fits_under_the_axes():
         assert txt.get_text() == note
         assert box.y0 >= 0 and box.y1 < ax.get_tightbbox(rend).y0
         assert ax.get_window_extent().height == pytest.approx(h0, rel=0.02 if layout else 1e-9)
+
+
+def test_km_per_h_echo_and_a_law_swing_read_back(tmp_path):
+    """A km/h request is echoed as given beside SI (its SI number in its own field), and a design on
+    the effort law describes the effort swing in results.json: no field of the paper's cubic, the
+    law's T, how it was chosen (the least cost of its own grid) and its solver's diagnostics."""
+    req = serve.ServeRequest.from_dict({"ball": {"speed": "150 km/h"}, "aim": {"target": "T"},
+                                        "model": {"law": "effort"}})
+    d = serve.design(req, tmp_path / "eff", figures=False, recording=False)
+    res = json.loads((tmp_path / "eff" / "results.json").read_text(encoding="utf-8"))
+    assert res["request"]["speed"] == pytest.approx(150.0 / 3.6, rel=1e-12)
+    assert res["request"]["speed_requested"] == "150 km/h (41.67 m/s)"
+    line = serve.summary_line(d)
+    assert "150 km/h (41.67 m/s)" in line and "(effort law)" in line
+    entry, sw = res["serves"]["serve"], res["swing"]
+    assert not set(serve.CUBIC_FIELDS) & set(entry) and entry["law"] == "effort"
+    assert sw["law"] == "effort" and sw["T"] == entry["T"] == pytest.approx(d.result.t[-1], abs=1e-15)
+    grid = sw["T_grid"]   # the chosen T is the least cost of the law's own grid
+    assert sw["T"] == grid["T"][int(np.argmin(grid["cost"]))] and "least cost" in sw["T_chosen_by"]
+    assert sw["solver"] == "DAQP" and sw["iterations"] == sw["diagnostics"]["qp_iterations"] > 0
+    # the impact velocity residual, recomputed from the stored swing: J(q_T) qd_T - v_target
+    from servelib.kinematics import forward_kinematics, head_jacobian
+
+    L = d.result.law_result
+    q, qd, _ = L.evaluate(np.array([L.T]))
+    v = head_jacobian(d.result.model, forward_kinematics(d.result.model, q))[0] @ qd[0]
+    assert sw["residuals"]["impact_velocity_m_s"] == pytest.approx(np.linalg.norm(v - L.v_target), abs=1e-12)
+    assert np.linalg.norm(v - d.result.posture.racket.v_racket_W) < 1e-8
+    # a requested T on the torque law: chosen by the request, the Gauss-Newton stop reason recorded
+    req = serve.ServeRequest.from_dict({"ball": {"speed": 45}, "aim": {"target": "body"},
+                                        "model": {"law": "torque", "T": 0.3}})
+    serve.design(req, tmp_path / "tq", figures=False, recording=False)
+    sw = json.loads((tmp_path / "tq" / "results.json").read_text(encoding="utf-8"))["swing"]
+    assert sw["law"] == "torque" and sw["T"] == 0.3 and sw["T_chosen_by"] == "requested (model.T)"
+    assert sw["T_grid"] is None and sw["stop"] and sw["iterations"] >= 1 and sw["status"] == "converged"
+    assert sw["diagnostics"]["qp_solves"] >= sw["iterations"]
+
+
+def test_named_targets_bounce_inside_the_box_by_the_margin():
+    """Each named target's designed bounce lies inside the service box lines (data/court.toml read
+    here with tomllib) by at least the margin of data/serve.toml less the aim solver's tolerance,
+    on both courts and for either hand; the paper's own serves keep the paper's targets."""
+    import tomllib
+
+    from servelib.court import CourtParams
+
+    root = serve.Path(serve.__file__).resolve().parents[1] / "data"
+    court = tomllib.loads((root / "court.toml").read_text(encoding="utf-8"))["court"]
+    margin = tomllib.loads((root / "serve.toml").read_text(encoding="utf-8"))["targets"]["margin"]["value"]
+    aero_toml = tomllib.loads((root / "aero.toml").read_text(encoding="utf-8"))
+    # the aim solver stops at aim.tolerance on its fast RK4 path, whose landing agrees with the
+    # reference flight (where the bounce is judged) to < 0.1 mm (data/aero.toml fast_step)
+    tol = aero_toml["aim"]["tolerance"]["value"] + 1e-4
+    h, net, line = (court[k]["value"] for k in ("singles_half_width", "net_y", "service_line_y"))
+    assert margin > 0 and CourtParams.from_data().service_line_y == line
+    for hand in ("right", "left"):
+        for c in serve.COURTS:
+            for t, spin in (("wide", {"sidespin_rpm": 2000}), ("body", {}), ("T", {"topspin_rpm": 2500})):
+                req = serve.ServeRequest.from_dict({"ball": {"speed": 45, **spin}, "aim": {"target": t, "court": c},
+                                                    "player": {"hand": hand}})
+                model, side = serve.chain_for(req)
+                launch = serve.solve_ball(req, model, side)
+                bx, by = serve.to_paper_frame(launch.flight.bounce_point[:2], req.player)  # fixed court frame
+                x0, x1 = (-h, 0.0) if c == "deuce" else (0.0, h)   # the diagonal box, court frame
+                inside = min(bx - x0, x1 - bx, by - net, line - by)
+                assert inside >= margin - tol, (hand, c, t, bx, by)
+                assert line - by == pytest.approx(margin, abs=1e-4)
+    paper = tomllib.loads((root / "paper.toml").read_text(encoding="utf-8"))["targets"]
+    for s, name in (("flat", "body"), ("slice", "wide"), ("kick", "t_zone")):
+        np.testing.assert_array_equal(aero.ServeSpec.from_data(s).target, paper[name]["value"])
