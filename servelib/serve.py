@@ -21,7 +21,8 @@ Frames (:mod:`servelib.body`): every computed number is in the paper's frame, ``
 server's dominant side; a request's court points (aim, contact) are in the fixed court frame, ``x``
 to the right of a server facing the net (``y`` toward the net from the server's baseline, ``z``
 up). For a right-hander the two agree; for a left-hander the court is mirrored ``x -> -x`` into
-the paper's frame, so a left-hander's deuce serve is computed as a right-hander's ad serve.
+the paper's frame, so a left-hander's deuce serve is computed as a right-hander's ad serve; the
+kinogram and the recording mirror it back into the court frame (:func:`mirror_state`).
 Spins are given in the paper's frame (topspin about ``-x``, sidespin about ``+z`` curving the ball
 away from the dominant side), so "a kick" means the same spin for either hand.
 """
@@ -1261,30 +1262,93 @@ def results(d: Design, provenance: dict | None = None) -> dict:
 # --------------------------------------------------------------------------------------------------
 # Artifacts
 # --------------------------------------------------------------------------------------------------
-def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("png",)) -> list:
-    """The design's figures (``servelib.figures``): ``Angle7To10``, ``<kind>Serve3D`` (kinogram at
-    ``data/pipeline.toml`` ``snapshot_s``, body frame of the paper: a left-hander is drawn as the
-    mirrored, right-handed chain) and ``torque7..10``."""
+def mirror_x(a) -> np.ndarray:
+    """Points or directions ``(..., 3)`` mirrored ``x -> -x`` (a copy)."""
+    a = np.array(a, dtype=float)
+    a[..., 0] *= -1.0
+    return a
+
+
+def _mirror_rotations(R) -> np.ndarray:
+    """Rotations ``(..., 3, 3)`` conjugated by the mirror ``M = diag(-1, 1, 1)``: ``M R M``, the
+    rotation of the mirrored body (a point ``o + R p`` goes to ``M o + (M R M) (M p)``)."""
+    R = np.array(R, dtype=float)
+    R[..., 0, 1:] *= -1.0
+    R[..., 1:, 0] *= -1.0
+    return R
+
+
+def mirror_state(st):
+    """A :class:`servelib.kinematics.ChainState` mirrored ``x -> -x``: points, joint axes, racket
+    heading and face normal mirrored, body and joint rotations ``M R M``; the angles ``q`` stay the
+    paper-frame ones they were computed from. How a left-hander is drawn and recorded in the court
+    frame (the computation runs on the mirrored, right-handed chain in the paper's frame)."""
+    return dataclasses.replace(st, R_joint=_mirror_rotations(st.R_joint), o_joint=mirror_x(st.o_joint),
+                               axis_W=mirror_x(st.axis_W), R_body=_mirror_rotations(st.R_body),
+                               o_body=mirror_x(st.o_body), r_head_W=mirror_x(st.r_head_W),
+                               v_rkt_W=mirror_x(st.v_rkt_W), n_rkt_W=mirror_x(st.n_rkt_W))
+
+
+def court_snapshots(sn, player: body.Player):
+    """Kinogram snapshots (:class:`servelib.trajectory.Snapshots`, paper frame) in the fixed court
+    frame of ``player``: unchanged for a right-hander, mirrored ``x -> -x`` for a left-hander."""
+    if hand_sign(player) > 0:
+        return sn
+    return dataclasses.replace(sn, state=mirror_state(sn.state), v_head=mirror_x(sn.v_head))
+
+
+def court_recording_data(data, player: body.Player):
+    """A design's :class:`servelib.recording.ServeRecordingData` (paper frame) in the fixed court
+    frame of ``player``: for a left-hander the chain, the stance, the racket-head velocity and the
+    ball's flight and bounce mirrored ``x -> -x`` (angles and torques stay the paper-frame ones)."""
+    if hand_sign(player) > 0:
+        return data
+    opt = lambda a: None if a is None else mirror_x(a)  # noqa: E731
+    return dataclasses.replace(
+        data, chain=mirror_state(data.chain), racket_velocity=mirror_x(data.racket_velocity),
+        ball_r=mirror_x(data.ball_r), ball_v=opt(data.ball_v), bounce_point=opt(data.bounce_point),
+        server_position=mirror_x(data.server_position),
+        ghost_chain=None if data.ghost_chain is None else mirror_state(data.ghost_chain))
+
+
+def design_figures(d: Design) -> dict:
+    """``{label: Figure}`` of the design (drawn, not saved; the verdict note under each):
+    ``Angle7To10``, ``<kind>Serve3D`` (kinogram at ``data/pipeline.toml`` ``snapshot_s`` in the
+    fixed court frame: a left-hander is drawn mirrored ``x -> -x``, as seen on court) and
+    ``torque7..10`` (on another chain ``jointAngles``, ``<kind>Serve3D``, ``jointTorques``)."""
     import matplotlib.pyplot as plt
 
     from servelib.figures import dynamics as fig_dyn
     from servelib.figures import trajectory as fig_traj
-    from servelib.figures.style import save_figure
 
-    r, k = d.result, d.request.kind
+    r, k, pl = d.result, d.request.kind, d.request.player
     cfg = pipeline.PipelineConfig.from_data()
-    snaps = {k: pipeline.result_snapshots(r, cfg.snapshot_s)}
-    paths = {k: pipeline.result_snapshots(r, np.linspace(0, 1, cfg.head_path_samples)).state.r_head_W}
+    snaps = {k: court_snapshots(pipeline.result_snapshots(r, cfg.snapshot_s), pl)}
+    head = pipeline.result_snapshots(r, np.linspace(0, 1, cfg.head_path_samples)).state.r_head_W
+    paths = {k: head if hand_sign(pl) > 0 else mirror_x(head)}
     tp = trajectory.TrajectoryParams.from_data()
     model = None if r.model.name == DEFAULT_CHAIN else r.model   # the paper's chain: the paper's figures
     figs = fig_traj.trajectory_figures({k: (r.s, r.q)}, snaps, {k: r.sweep}, {k: r.swing.T},
                                        (tp.T_min, tp.T_max), paths=paths, model=model)
     plt.close(figs.pop("TSweep"))  # the residual-flatness check of Sec. 4.3 is in results.json
     figs.update(fig_dyn.torque_figures({k: r.torques}, {k: r.s}, model=model))
+    title = figs[fig_traj.LABELS_3D[k]]._suptitle
+    if hand_sign(pl) < 0 and title is not None:
+        title.set_text(title.get_text() + " (left-handed: the court frame, mirrored x -> -x)")
     note = verdict_note(plausibility(d))
-    written = []
-    for label, fig in figs.items():
+    for fig in figs.values():
         annotate_verdict(fig, note)
+    return figs
+
+
+def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("png",)) -> list:
+    """Save :func:`design_figures` into ``out_dir`` in ``formats``; the written paths."""
+    import matplotlib.pyplot as plt
+
+    from servelib.figures.style import save_figure
+
+    written = []
+    for label, fig in design_figures(d).items():
         written += save_figure(fig, out_dir, label, mode="physics", provenance=provenance, formats=formats)
         plt.close(fig)
     return written
@@ -1329,7 +1393,8 @@ def design_tables_markdown(d: Design) -> str:
 
 
 def write_design_recording(d: Design, path, *, provenance: dict) -> Path:
-    """``serve.rrd`` of the design: the serve under its own name (coloured by its kind), with the
+    """``serve.rrd`` of the design (in the fixed court frame: a left-hander mirrored ``x -> -x``,
+    :func:`court_recording_data`): the serve under its own name (coloured by its kind), with the
     ball's speed and bounce, the anatomical moments, the design's tables, the model parameters
     (every assumed or literature input, and the player) and the provenance."""
     from servelib import artifacts, ledger
@@ -1338,7 +1403,7 @@ def write_design_recording(d: Design, path, *, provenance: dict) -> Path:
     from servelib.io import atomic_write_bytes
 
     name = re.sub(r"[^A-Za-z0-9_-]", "_", d.request.name)
-    data = artifacts.recording_data(d.result, kind=d.request.kind)
+    data = court_recording_data(artifacts.recording_data(d.result, kind=d.request.kind), d.request.player)
     params = {f"{stem}.{e.key}": e for stem, e in ledger.assumption_entries()}
     params.update({f"player.{k}": v for k, v in d.request.player.as_dict().items()})
     blob = rec.recording_bytes(name, {name: data}, "physics", (design_tables_markdown(d), params, provenance),

@@ -933,3 +933,53 @@ def test_named_targets_bounce_inside_the_box_by_the_margin():
     paper = tomllib.loads((root / "paper.toml").read_text(encoding="utf-8"))["targets"]
     for s, name in (("flat", "body"), ("slice", "wide"), ("kick", "t_zone")):
         np.testing.assert_array_equal(aero.ServeSpec.from_data(s).target, paper[name]["value"])
+
+
+def _lines_3d(fig) -> list:
+    """The (n, 3) data of every line on the figure's 3-D axes, axes by axes."""
+    return [np.column_stack(line.get_data_3d()) for ax in fig.axes if ax.name == "3d" for line in ax.lines]
+
+
+def test_a_left_hander_is_drawn_and_recorded_mirrored(tmp_path):
+    """A left-hander's deuce serve is computed as the right-hander's ad serve with the mirrored aim;
+    its kinogram and its recording show it in the court frame: the right-hander's of the mirrored
+    request with x negated (every line of the 3-D axes, within 1e-9; a closed face outline may run
+    the other way round), and the recorded joint positions and stance read back mirrored."""
+    import matplotlib.pyplot as plt
+    from rerun.chunk import RrdReader
+
+    left = serve.ServeRequest.from_dict({"ball": {"speed": 45}, "aim": {"target": "T"}, "player": {"hand": "left"}})
+    right = serve.ServeRequest.from_dict({"ball": {"speed": 45}, "aim": {"target": "T", "court": "ad"}})
+    np.testing.assert_array_equal(left.aim * [-1.0, 1.0], right.aim)
+    dl, dr = serve.solve(left), serve.solve(right)
+    fl, fr = serve.design_figures(dl), serve.design_figures(dr)
+    try:
+        a, b = _lines_3d(fl["flatServe3D"]), _lines_3d(fr["flatServe3D"])
+        assert len(a) == len(b) > 6
+        for la, lb in zip(a, b):
+            m = lb * [-1.0, 1.0, 1.0]
+            assert la.shape == m.shape
+            assert np.max(np.abs(la - m)) <= 1e-9 or np.max(np.abs(la - m[::-1])) <= 1e-9
+        assert max(np.max(np.abs(la[:, 0] - lb[:, 0])) for la, lb in zip(a, b)) > 1.0   # not the same drawing
+        assert "left-handed" in fl["flatServe3D"]._suptitle.get_text()
+    finally:
+        for f in (*fl.values(), *fr.values()):
+            plt.close(f)
+
+    def read(d, name):
+        out = tmp_path / name / "serve.rrd"
+        serve.write_design_recording(d, out, provenance={"made_by": "test"})
+        got = {}
+        for c in RrdReader(out).stream():
+            rb = c.to_record_batch()
+            if c.entity_path == "/world/serve/joints" and "Points3D:positions" in rb.schema.names:
+                got["joints"] = np.array([np.array(x) for x in rb.column("Points3D:positions").to_pylist()])
+            if c.entity_path == "/world/serve/body" and "Transform3D:translation" in rb.schema.names:
+                got["stance"] = np.array(rb.column("Transform3D:translation").to_pylist()[0][0])
+        return got
+
+    gl, gr = read(dl, "left"), read(dr, "right")
+    assert gl["joints"].shape == gr["joints"].shape and gl["joints"].shape[0] > 100
+    np.testing.assert_allclose(gl["joints"], gr["joints"] * [-1.0, 1.0, 1.0], atol=1e-6)   # float32 in the file
+    assert gl["stance"][0] > 0 > gr["stance"][0]   # the deuce half is x > 0 in the court frame
+    np.testing.assert_allclose(gl["stance"], gr["stance"] * [-1.0, 1.0, 1.0], atol=0)
