@@ -2,7 +2,8 @@
 ``--mjcf FILE`` (``--serve S --mode M`` places the hip of that serve; ``--chain NAME`` exports another
 chain of ``data/chains/``), ``servelib export opensim DIR
 --serve S --mode M``, ``servelib serve [REQUEST.toml] --out DIR [flags]`` (design one serve,
-:mod:`servelib.serve`), ``servelib sensitivity --out DIR`` (:mod:`servelib.sensitivity`), ``servelib
+:mod:`servelib.serve`; several request files or ``--squad players.csv``: a squad,
+:mod:`servelib.squad`), ``servelib sensitivity --out DIR`` (:mod:`servelib.sensitivity`), ``servelib
 site --out DIR`` (the static site, :mod:`servelib.site`).
 
 Exit status: 0 success; 2 bad arguments or input (one line on stderr naming the input), a file or
@@ -93,10 +94,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _serve_parser(sub) -> None:
-    """``servelib serve [REQUEST.toml] --out DIR [flags]`` (README.md "Design a serve")."""
-    v = sub.add_parser("serve", help="design one serve for a player (speed, spin, aim, contact)")
-    v.add_argument("request", nargs="?", default=None, help="request file (TOML); flags override its keys")
-    v.add_argument("--out", required=True, type=_folder, help="output folder (results.json, figures/, serve.rrd)")
+    """``servelib serve [REQUEST.toml ...] [--squad players.csv] --out DIR [flags]`` (README.md
+    "Design a serve")."""
+    v = sub.add_parser("serve", help="design a serve for a player (speed, spin, aim, contact), or a squad's")
+    v.add_argument("request", nargs="*", default=[],
+                   help="request file(s) (TOML); flags override their keys; several: one design each, OUT/<name>/")
+    v.add_argument("--out", required=True, type=_folder,
+                   help="output folder (results.json, figures/, serve.rrd; a squad: OUT/<name>/ and squad.csv/.md/.png)")
+    v.add_argument("--squad", type=_folder, default=None,
+                   help="players CSV (name,height,mass,sex,hand[,speed,target,court,kind]): each player x each "
+                        "request file's serve, or the default flat, slice and kick (README.md 'Design a serve')")
+    v.add_argument("--workers", type=_positive_int, default=None,
+                   help="processes designing a squad at once (default: the cores)")
     v.add_argument("--speed", help="ball speed: m/s, or '<number> km/h'")
     v.add_argument("--spin-rpm", dest="spin_rpm", type=float, help="spin (rpm) about --spin-axis")
     v.add_argument("--spin-axis", dest="spin_axis", type=float, nargs=3, metavar=("X", "Y", "Z"),
@@ -207,6 +216,24 @@ def _check(args) -> int:
     return 0 if report.ok else 1
 
 
+def _squad(args, files: list) -> int:
+    """``servelib serve a.toml b.toml ...`` / ``--squad players.csv``: 0 when every request designed,
+    1 when some were refused (each a row with its reason in squad.csv)."""
+    from servelib import squad
+
+    jobs = squad.squad_jobs(files, args.squad, args)
+    cmd = " ".join(["servelib serve", *files] + ([f"--squad {args.squad}"] if args.squad else []) + [f"--out {args.out}"])
+    res = squad.design_squad(jobs, args.out, workers=args.workers, figures=args.figures, recording=args.recording,
+                             pdf=args.pdf, cross_check=args.cross_check, command=cmd, progress=squad.main_progress)
+    for r in res.rows:
+        for w in r.get("warnings", []):
+            sys.stderr.write(f"servelib: warning: {r['design']}: {w}\n")
+        print(f"{r['design']}: " + (f"refused: {r['reason']}" if r["status"] == "refused" else r["summary"]))
+    print(f"squad: {len(res.rows) - res.refused} of {len(res.rows)} designed, {res.refused} refused, in "
+          f"{res.seconds:.1f} s -> {res.out}/squad.csv, squad.md, squad.png")
+    return 1 if res.refused else 0
+
+
 def _run(args) -> int | None:
     if args.command == "check":
         return _check(args)
@@ -226,6 +253,10 @@ def _run(args) -> int | None:
     elif args.command == "serve":
         from servelib import serve
 
+        files = list(args.request)
+        if len(files) > 1 or args.squad is not None:
+            return _squad(args, files)
+        args.request = files[0] if files else None
         req = serve.ServeRequest.from_args(args)
         d = serve.design(req, args.out, figures=args.figures, recording=args.recording, pdf=args.pdf,
                          cross_check=args.cross_check)

@@ -29,6 +29,7 @@ away from the dominant side), so "a kick" means the same spin for either hand.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import re
@@ -308,45 +309,10 @@ class ServeRequest:
     def from_args(cls, args) -> "ServeRequest":
         """From ``servelib serve`` flags (an ``argparse.Namespace``); a request file given as the
         positional argument is read first and the flags override its keys."""
-        d: dict = {}
-        if getattr(args, "request", None):
-            try:
-                d, _ = read_toml(args.request, "request file")
-            except ServelibError as exc:
-                raise InputError(str(exc)) from exc
-            d = {k: dict(v) if isinstance(v, dict) else v for k, v in d.items()}
-        flags = {("ball", "speed"): "speed", ("ball", "spin_rpm"): "spin_rpm", ("ball", "spin_axis"): "spin_axis",
-                 ("ball", "topspin_rpm"): "topspin", ("ball", "sidespin_rpm"): "sidespin",
-                 ("aim", "target"): "target", ("aim", "court"): "court", ("aim", "point"): "aim",
-                 ("contact", "point"): "contact", ("contact", "offset"): "contact_offset",
-                 ("stance", "offset"): "stance", ("player", "height"): "height", ("player", "mass"): "mass",
-                 ("player", "sex"): "sex", ("player", "hand"): "hand", ("model", "chain"): "chain",
-                 ("model", "law"): "law", ("model", "T"): "T", ("label", "name"): "name",
-                 ("label", "kind"): "kind"}
-        for (t, k), a in flags.items():
-            v = getattr(args, a, None)
-            if v is None:
-                continue
-            tab = d.setdefault(t, {})
-            if not isinstance(tab, dict):
-                raise InputError(f"request: [{t}] must be a table")
-            if (t, k) == ("aim", "point"):
-                tab.pop("target", None)
-            if (t, k) == ("contact", "point"):
-                tab.pop("offset", None)
-            if (t, k) == ("contact", "offset"):
-                tab.pop("point", None)
-            if (t, k) == ("aim", "target"):
-                tab.pop("point", None)
-            if k in ("spin_rpm", "spin_axis"):
-                tab.pop("topspin_rpm", None)
-                tab.pop("sidespin_rpm", None)
-            if k in ("topspin_rpm", "sidespin_rpm"):
-                tab.pop("spin_rpm", None)
-                tab.pop("spin_axis", None)
-            tab[k] = v
-        return cls.from_dict(d, where=Path(args.request).name if getattr(args, "request", None) else "request")
+        path = request_path(args)
+        return cls.from_dict(request_tables(args), where=Path(path).name if path else "request")
 
+    # -- output ------------------------------------------------------------------------------------
     def speed_text(self) -> str:
         """The speed as requested beside SI (``"150 km/h (41.67 m/s)"``), or ``"<v> m/s"``."""
         return self.speed_given if self.speed_given else f"{self.speed:g} m/s"
@@ -361,6 +327,61 @@ class ServeRequest:
                 "stance": self.stance,
                 "player": self.player.as_dict(), "chain": self.chain, "law": self.law,
                 "T": self.T, "name": self.name, "kind": self.kind}
+
+
+def request_path(args):
+    """The one request file of ``servelib serve`` flags (``args.request``: a path, or a list of at
+    most one, as the command parses it), or ``None``."""
+    path = getattr(args, "request", None)
+    if isinstance(path, (list, tuple)):
+        if len(path) > 1:
+            raise InputError(f"one request file expected here, got {len(path)} (servelib.squad designs several)")
+        path = path[0] if path else None
+    return path or None
+
+
+def request_tables(args) -> dict:
+    """The request tables (:data:`SCHEMA`) of ``servelib serve`` flags (an ``argparse.Namespace``):
+    the request file ``args.request`` when given, read first, with the flags overriding its keys."""
+    d: dict = {}
+    path = request_path(args)
+    if path:
+        try:
+            d, _ = read_toml(path, "request file")
+        except ServelibError as exc:
+            raise InputError(str(exc)) from exc
+        d = {k: dict(v) if isinstance(v, dict) else v for k, v in d.items()}
+    flags = {("ball", "speed"): "speed", ("ball", "spin_rpm"): "spin_rpm", ("ball", "spin_axis"): "spin_axis",
+             ("ball", "topspin_rpm"): "topspin", ("ball", "sidespin_rpm"): "sidespin",
+             ("aim", "target"): "target", ("aim", "court"): "court", ("aim", "point"): "aim",
+             ("contact", "point"): "contact", ("contact", "offset"): "contact_offset",
+             ("stance", "offset"): "stance", ("player", "height"): "height", ("player", "mass"): "mass",
+             ("player", "sex"): "sex", ("player", "hand"): "hand", ("model", "chain"): "chain",
+             ("model", "law"): "law", ("model", "T"): "T", ("label", "name"): "name",
+             ("label", "kind"): "kind"}
+    for (t, k), a in flags.items():
+        v = getattr(args, a, None)
+        if v is None:
+            continue
+        tab = d.setdefault(t, {})
+        if not isinstance(tab, dict):
+            raise InputError(f"request: [{t}] must be a table")
+        if (t, k) == ("aim", "point"):
+            tab.pop("target", None)
+        if (t, k) == ("contact", "point"):
+            tab.pop("offset", None)
+        if (t, k) == ("contact", "offset"):
+            tab.pop("point", None)
+        if (t, k) == ("aim", "target"):
+            tab.pop("point", None)
+        if k in ("spin_rpm", "spin_axis"):
+            tab.pop("topspin_rpm", None)
+            tab.pop("sidespin_rpm", None)
+        if k in ("topspin_rpm", "sidespin_rpm"):
+            tab.pop("spin_rpm", None)
+            tab.pop("spin_axis", None)
+        tab[k] = v
+    return d
 
 
 def _spin_from(ball: dict) -> np.ndarray:
@@ -451,6 +472,8 @@ class Design:
     timings: dict
     #: The request's values beyond the recorded human range (:func:`request_warnings`).
     warnings: tuple = ()
+    #: Computed once per design: its literature comparison and plausibility (pure functions of it).
+    cache: dict = field(default_factory=dict, compare=False, repr=False, init=False)
 
     @property
     def what(self) -> str:
@@ -973,10 +996,13 @@ def literature_rows(r: pipeline.ServeResult, sex: str, bw_height: float) -> list
 
 
 def literature_comparison(d: Design) -> list:
-    """:func:`literature_rows` of the design for its player (sex, body weight x stature)."""
-    g = float(np.linalg.norm(load("body").array("gravity.g", "m/s^2", (3,))))
-    pl = d.request.player
-    return literature_rows(d.result, pl.sex, g * pl.mass * pl.height)
+    """:func:`literature_rows` of the design for its player (sex, body weight x stature); computed
+    once per design (a copy returned)."""
+    if "literature" not in d.cache:
+        g = float(np.linalg.norm(load("body").array("gravity.g", "m/s^2", (3,))))
+        pl = d.request.player
+        d.cache["literature"] = literature_rows(d.result, pl.sex, g * pl.mass * pl.height)
+    return copy.deepcopy(d.cache["literature"])
 
 
 #: The literature row judged against the internal-rotation band (``data/laws.toml``
@@ -1097,7 +1123,13 @@ def plausibility(d: Design) -> dict:
     ``reasons`` are the failed checks, one short sentence each; ``not_evaluable`` the literature rows
     the chain cannot show (no model value, e.g. the values at MER on a chain without an elbow);
     ``not_judged`` the rows no band applies to (angles). The chains have no joint-torque limits (the
-    torques are results, compared with the literature)."""
+    torques are results, compared with the literature). Computed once per design (a copy returned)."""
+    if "plausibility" not in d.cache:
+        d.cache["plausibility"] = _plausibility(d)
+    return copy.deepcopy(d.cache["plausibility"])
+
+
+def _plausibility(d: Design) -> dict:
     r, lim = d.result, PlausibilityLimits.from_data()
     checks, caps = cap_checks(d, lim)
     checks += rom_checks(r, lim)
