@@ -120,3 +120,28 @@ def test_default_serves_for_every_player_and_a_refused_value(tmp_path):
     res = squad.design_squad(jobs[2:4], tmp_path / "out", workers=1, figures=False, recording=False)
     assert [r["status"] for r in res.rows] == ["designed", "refused"] and res.refused == 1
     assert "player height" in res.rows[1]["reason"] and "3.5" in res.rows[1]["reason"]
+
+
+def test_squad_figure_colours_each_design_by_its_verdict():
+    """squad.png's data: each ratio of a plausible design drawn filled green at its value, of an
+    implausible one open red, a refused request one grey cross and no ratio."""
+    from matplotlib.colors import to_rgba
+
+    from servelib import squad
+
+    rows = [{"design": "a", "player": "a", "serve": "flat", "status": "designed", "plausible": True,
+             "ratios": {"q1": 0.8, "q2": 1.3}, "reasons": []},
+            {"design": "b", "player": "b", "serve": "kick", "status": "designed", "plausible": False,
+             "ratios": {"q1": 2.5}, "reasons": ["too fast"]},
+            {"design": "c", "player": "c", "serve": "slice", "status": "refused", "reason": "net"}]
+    ax = squad.squad_figure(rows).axes[0]
+    pts = [(float(ln.get_xdata()[0]), float(ln.get_ydata()[0]), ln) for ln in ax.lines if len(ln.get_xdata()) == 1]
+    green, red = to_rgba(squad.PLAUSIBLE_COLOR), to_rgba(squad.IMPLAUSIBLE_COLOR)
+    at = {(x, round(y, 12)): ln for x, y, ln in pts}
+    for (x, y), filled in (((0.0, 0.8), True), ((0.0, 1.3), True), ((1.0, 2.5), False)):
+        ln = at[(x, y)]
+        assert to_rgba(ln.get_color()) == (green if filled else red)
+        assert (ln.get_markerfacecolor() != "none") == filled
+    crosses = [ln for x, _, ln in pts if x == 2.0]
+    assert len(crosses) == 1 and crosses[0].get_marker() == "x"
+    assert len(pts) == 4
