@@ -114,7 +114,7 @@ def read_players(path) -> list:
         if len(r) != len(head):
             raise InputError(f"--squad {p}: line {i} has {len(r)} cells, the header {len(head)}")
         row = {h: v.strip() for h, v in zip(head, r) if v.strip() or h in PLAYER_COLUMNS}
-        if not NAME.fullmatch(row["name"]):
+        if not NAME.fullmatch(row["name"]) or not row["name"].strip("."):
             raise InputError(f"--squad {p}: line {i}: player name must be 1-64 letters, digits, '_', '.', '-', "
                              f"got {row['name']!r}")
         if row["name"] in seen:
@@ -124,6 +124,15 @@ def read_players(path) -> list:
     if not out:
         raise InputError(f"--squad {p}: no players below the header")
     return out
+
+
+def check_name(name: str, where: str) -> str:
+    """``name`` when it can name a design's folder (1-64 letters, digits, ``_ . -``, not only dots),
+    else an :class:`InputError` naming ``where``."""
+    if not isinstance(name, str) or not NAME.fullmatch(name) or not name.strip("."):
+        raise InputError(f"{where}: a design's name must be 1-64 letters, digits, '_', '.', '-' (not only dots), "
+                         f"got {name!r}")
+    return name
 
 
 def _kind_of(tables: dict) -> str | None:
@@ -143,7 +152,7 @@ def file_jobs(files: list) -> list:
     jobs, seen = [], {}
     for tables, where in files:
         lab = tables.setdefault("label", {})
-        name = lab.get("name") or re.sub(r"[^A-Za-z0-9_.-]", "_", Path(where).stem)[:64]
+        name = check_name(lab.get("name") or re.sub(r"[^A-Za-z0-9_.-]", "_", Path(where).stem)[:64], where)
         if name in seen:
             raise InputError(f"requests {seen[name]} and {where} are both named {name!r}: give each a label.name")
         seen[name] = where
@@ -189,7 +198,7 @@ def player_jobs(players: list, serves: list | None) -> list:
                 aim["target"] = row["target"]
             if "court" in row:
                 aim["court"] = row["court"]
-            name = f"{row['name']}_{label}"[:64]
+            name = check_name(f"{row['name']}_{label}"[:64], where)
             tables["label"]["name"] = name
             jobs.append(Job(name=name, player=row["name"], serve=label, tables=tables,
                             where=f"player {row['name']}, {where}"))

@@ -145,3 +145,15 @@ def test_squad_figure_colours_each_design_by_its_verdict():
     crosses = [ln for x, _, ln in pts if x == 2.0]
     assert len(crosses) == 1 and crosses[0].get_marker() == "x"
     assert len(pts) == 4
+
+
+def test_a_design_name_of_dots_is_bad_input(tmp_path, capsys):
+    """A request named ``..`` would name a folder outside OUT: exit 2, one line, nothing written."""
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text('[ball]\nspeed = 45\n[label]\nname = ".."\n', encoding="utf-8")
+    b.write_text('[ball]\nspeed = 45\n', encoding="utf-8")
+    out = tmp_path / "deep" / "out"
+    assert cli.main(["serve", str(a), str(b), "--out", str(out), "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not only dots" in err[0] and "'..'" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.toml", "b.toml"]
