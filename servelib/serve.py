@@ -21,13 +21,15 @@ Frames (:mod:`servelib.body`): every computed number is in the paper's frame, ``
 server's dominant side; a request's court points (aim, contact) are in the fixed court frame, ``x``
 to the right of a server facing the net (``y`` toward the net from the server's baseline, ``z``
 up). For a right-hander the two agree; for a left-hander the court is mirrored ``x -> -x`` into
-the paper's frame, so a left-hander's deuce serve is computed as a right-hander's ad serve.
+the paper's frame, so a left-hander's deuce serve is computed as a right-hander's ad serve; the
+kinogram and the recording mirror it back into the court frame (:func:`mirror_state`).
 Spins are given in the paper's frame (topspin about ``-x``, sidespin about ``+z`` curving the ball
 away from the dominant side), so "a kick" means the same spin for either hand.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import re
@@ -48,7 +50,8 @@ from servelib.params import load, read_toml
 CHAINS = chain_names()
 #: Trajectory laws a request may name (:data:`servelib.laws.LAWS`: Sec. 4's cubic and the plausible swings).
 LAWS = tuple(laws.LAWS)
-#: Named targets (``data/paper.toml`` ``targets``: the paper's deuce-court points).
+#: Named targets (:func:`named_target`: inside the service box, ``data/serve.toml`` [targets]) and
+#: the paper's corresponding points (``data/paper.toml`` [targets], the paper's serves only).
 TARGETS = {"wide": "wide", "body": "body", "T": "t_zone"}
 COURTS = ("deuce", "ad")
 RPM = 2.0 * math.pi / 60.0  # rad/s per rpm (a unit conversion)
@@ -83,6 +86,17 @@ def speed_max() -> float:
 def _speed_range() -> str:
     v = speed_max()
     return f"(0, {v:g}] m/s = (0, {v / KMH:.0f}] km/h"
+
+
+def speed_echo(value) -> str | None:
+    """The request's speed as it was given beside its SI value when given in km/h:
+    ``"150 km/h (41.67 m/s)"``; ``None`` for a speed given in m/s (the SI number says it all)."""
+    v = _speed(value)
+    if isinstance(value, str):
+        m = re.fullmatch(r"\s*([-+0-9.eE]+)\s*(m/s|km/h|kmh|kph)?\s*", value)
+        if m.group(2) in ("km/h", "kmh", "kph"):
+            return f"{float(m.group(1)):g} km/h ({v:.2f} m/s)"
+    return None
 
 
 def _speed(value) -> float:
@@ -176,6 +190,9 @@ class ServeRequest:
     name, kind : str
         A label for the artifacts; ``kind`` (``flat``/``slice``/``kick``) the figure style,
         by default from the spin (``data/serve.toml`` ``request.flat_spin_max``).
+    speed_given : str or None
+        The speed as the request gave it when not in m/s (:func:`speed_echo`,
+        ``"150 km/h (41.67 m/s)"``), echoed in ``results.json`` and the summary line.
     """
 
     speed: float
@@ -192,6 +209,7 @@ class ServeRequest:
     T: float | None = None
     name: str = "serve"
     kind: str = ""
+    speed_given: str | None = None
 
     def __post_init__(self):
         a = aero.AeroParams.from_data()
@@ -229,6 +247,8 @@ class ServeRequest:
             object.__setattr__(self, "kind", spin_kind(self.spin))
         if self.kind not in aero.SERVES:
             raise InputError(f"label kind must be one of {aero.SERVES}, got {self.kind!r}")
+        if self.speed_given is not None and not isinstance(self.speed_given, str):
+            raise InputError(f"speed_given must be a string or None, got {self.speed_given!r}")
         if not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", str(self.name)):
             raise InputError(f"label name must be 1-64 letters, digits, '_', '.', '-', got {self.name!r}")
 
@@ -269,7 +289,8 @@ class ServeRequest:
         player = body.Player(height=_bounded("player height", pl.get("height", subject.height), *h, "m"),
                              mass=_bounded("player mass", pl.get("mass", subject.mass), *m, "kg"),
                              sex=pl.get("sex", "male"), hand=pl.get("hand", "right"))
-        return cls(speed=_speed(ball["speed"]), spin=spin, aim=point, court=court, target=target,
+        return cls(speed=_speed(ball["speed"]), speed_given=speed_echo(ball["speed"]), spin=spin, aim=point,
+                   court=court, target=target,
                    contact=con.get("point"), contact_offset=con.get("offset"),
                    stance=d.get("stance", {}).get("offset"), player=player, chain=mod.get("chain", DEFAULT_CHAIN),
                    law=mod.get("law", "paper"), T=mod.get("T"), name=lab.get("name", "serve"),
@@ -288,48 +309,17 @@ class ServeRequest:
     def from_args(cls, args) -> "ServeRequest":
         """From ``servelib serve`` flags (an ``argparse.Namespace``); a request file given as the
         positional argument is read first and the flags override its keys."""
-        d: dict = {}
-        if getattr(args, "request", None):
-            try:
-                d, _ = read_toml(args.request, "request file")
-            except ServelibError as exc:
-                raise InputError(str(exc)) from exc
-            d = {k: dict(v) if isinstance(v, dict) else v for k, v in d.items()}
-        flags = {("ball", "speed"): "speed", ("ball", "spin_rpm"): "spin_rpm", ("ball", "spin_axis"): "spin_axis",
-                 ("ball", "topspin_rpm"): "topspin", ("ball", "sidespin_rpm"): "sidespin",
-                 ("aim", "target"): "target", ("aim", "court"): "court", ("aim", "point"): "aim",
-                 ("contact", "point"): "contact", ("contact", "offset"): "contact_offset",
-                 ("stance", "offset"): "stance", ("player", "height"): "height", ("player", "mass"): "mass",
-                 ("player", "sex"): "sex", ("player", "hand"): "hand", ("model", "chain"): "chain",
-                 ("model", "law"): "law", ("model", "T"): "T", ("label", "name"): "name",
-                 ("label", "kind"): "kind"}
-        for (t, k), a in flags.items():
-            v = getattr(args, a, None)
-            if v is None:
-                continue
-            tab = d.setdefault(t, {})
-            if not isinstance(tab, dict):
-                raise InputError(f"request: [{t}] must be a table")
-            if (t, k) == ("aim", "point"):
-                tab.pop("target", None)
-            if (t, k) == ("contact", "point"):
-                tab.pop("offset", None)
-            if (t, k) == ("contact", "offset"):
-                tab.pop("point", None)
-            if (t, k) == ("aim", "target"):
-                tab.pop("point", None)
-            if k in ("spin_rpm", "spin_axis"):
-                tab.pop("topspin_rpm", None)
-                tab.pop("sidespin_rpm", None)
-            if k in ("topspin_rpm", "sidespin_rpm"):
-                tab.pop("spin_rpm", None)
-                tab.pop("spin_axis", None)
-            tab[k] = v
-        return cls.from_dict(d, where=Path(args.request).name if getattr(args, "request", None) else "request")
+        path = request_path(args)
+        return cls.from_dict(request_tables(args), where=Path(path).name if path else "request")
+
+    # -- output ------------------------------------------------------------------------------------
+    def speed_text(self) -> str:
+        """The speed as requested beside SI (``"150 km/h (41.67 m/s)"``), or ``"<v> m/s"``."""
+        return self.speed_given if self.speed_given else f"{self.speed:g} m/s"
 
     def as_dict(self) -> dict:
         """The request as resolved (SI units, paper-frame spin, fixed-court-frame points)."""
-        return {"speed": float(self.speed), "spin": self.spin.tolist(),
+        return {"speed": float(self.speed), "speed_requested": self.speed_text(), "spin": self.spin.tolist(),
                 "spin_rpm": float(np.linalg.norm(self.spin) / RPM), "aim_point": self.aim.tolist(),
                 "target": self.target, "court": self.court,
                 "contact": None if self.contact is None else self.contact.tolist(),
@@ -337,6 +327,61 @@ class ServeRequest:
                 "stance": self.stance,
                 "player": self.player.as_dict(), "chain": self.chain, "law": self.law,
                 "T": self.T, "name": self.name, "kind": self.kind}
+
+
+def request_path(args):
+    """The one request file of ``servelib serve`` flags (``args.request``: a path, or a list of at
+    most one, as the command parses it), or ``None``."""
+    path = getattr(args, "request", None)
+    if isinstance(path, (list, tuple)):
+        if len(path) > 1:
+            raise InputError(f"one request file expected here, got {len(path)} (servelib.squad designs several)")
+        path = path[0] if path else None
+    return path or None
+
+
+def request_tables(args) -> dict:
+    """The request tables (:data:`SCHEMA`) of ``servelib serve`` flags (an ``argparse.Namespace``):
+    the request file ``args.request`` when given, read first, with the flags overriding its keys."""
+    d: dict = {}
+    path = request_path(args)
+    if path:
+        try:
+            d, _ = read_toml(path, "request file")
+        except ServelibError as exc:
+            raise InputError(str(exc)) from exc
+        d = {k: dict(v) if isinstance(v, dict) else v for k, v in d.items()}
+    flags = {("ball", "speed"): "speed", ("ball", "spin_rpm"): "spin_rpm", ("ball", "spin_axis"): "spin_axis",
+             ("ball", "topspin_rpm"): "topspin", ("ball", "sidespin_rpm"): "sidespin",
+             ("aim", "target"): "target", ("aim", "court"): "court", ("aim", "point"): "aim",
+             ("contact", "point"): "contact", ("contact", "offset"): "contact_offset",
+             ("stance", "offset"): "stance", ("player", "height"): "height", ("player", "mass"): "mass",
+             ("player", "sex"): "sex", ("player", "hand"): "hand", ("model", "chain"): "chain",
+             ("model", "law"): "law", ("model", "T"): "T", ("label", "name"): "name",
+             ("label", "kind"): "kind"}
+    for (t, k), a in flags.items():
+        v = getattr(args, a, None)
+        if v is None:
+            continue
+        tab = d.setdefault(t, {})
+        if not isinstance(tab, dict):
+            raise InputError(f"request: [{t}] must be a table")
+        if (t, k) == ("aim", "point"):
+            tab.pop("target", None)
+        if (t, k) == ("contact", "point"):
+            tab.pop("offset", None)
+        if (t, k) == ("contact", "offset"):
+            tab.pop("point", None)
+        if (t, k) == ("aim", "target"):
+            tab.pop("point", None)
+        if k in ("spin_rpm", "spin_axis"):
+            tab.pop("topspin_rpm", None)
+            tab.pop("sidespin_rpm", None)
+        if k in ("topspin_rpm", "sidespin_rpm"):
+            tab.pop("spin_rpm", None)
+            tab.pop("spin_axis", None)
+        tab[k] = v
+    return d
 
 
 def _spin_from(ball: dict) -> np.ndarray:
@@ -369,14 +414,22 @@ def spin_kind(spin) -> str:
 
 
 def named_target(target: str, court: str) -> np.ndarray:
-    """Court point ``(x, y)`` (m, fixed court frame) of a named target on ``court``: the paper's
-    deuce-court points (``data/paper.toml`` ``targets``), mirrored ``x -> -x`` for the ad court."""
+    """Court point ``(x, y)`` (m, fixed court frame) of a named target on ``court``, derived from the
+    service box's lines (``data/court.toml``) and ``data/serve.toml`` [targets]: ``margin`` short of
+    the service line; across the box, ``margin`` inside the singles sideline (``wide``), ``margin``
+    off the centre service line (``T``) or ``body_fraction`` of the half width from it (``body``).
+    On the deuce court the box lies at ``x < 0`` (diagonally across from a server at ``x > 0``),
+    mirrored ``x -> -x`` for the ad court."""
     if target not in TARGETS:
         raise InputError(f"aim target must be one of {tuple(TARGETS)}, got {target!r}")
     if court not in COURTS:
         raise InputError(f"aim court must be one of {COURTS}, got {court!r}")
-    p = load("paper").array(f"targets.{TARGETS[target]}", "m", (3,), -50.0, 50.0)[:2]
-    return p * np.array([1.0 if court == "deuce" else -1.0, 1.0])
+    c, t = CourtParams.from_data(), load("serve")
+    h = c.singles_half_width
+    m = t.number("targets.margin", "m", 0.0, 0.25 * (c.service_line_y - c.net_y))
+    f = t.number("targets.body_fraction", "1", 0.0, 1.0)
+    x = {"wide": h - m, "body": f * h, "T": m}[target]
+    return np.array([-x if court == "deuce" else x, c.service_line_y - m])
 
 
 # --------------------------------------------------------------------------------------------------
@@ -419,6 +472,8 @@ class Design:
     timings: dict
     #: The request's values beyond the recorded human range (:func:`request_warnings`).
     warnings: tuple = ()
+    #: Computed once per design: its literature comparison and plausibility (pure functions of it).
+    cache: dict = field(default_factory=dict, compare=False, repr=False, init=False)
 
     @property
     def what(self) -> str:
@@ -427,7 +482,7 @@ class Design:
 
 def describe(req: ServeRequest) -> str:
     """``"kick at 40 m/s to (-0.10, 23.29)"``: the request in one phrase, for messages."""
-    return f"{req.kind} at {req.speed:g} m/s to {_fmt_point(req.aim)}"
+    return f"{req.kind} at {req.speed_text()} to {_fmt_point(req.aim)}"
 
 
 def chain_for(req: ServeRequest):
@@ -941,10 +996,13 @@ def literature_rows(r: pipeline.ServeResult, sex: str, bw_height: float) -> list
 
 
 def literature_comparison(d: Design) -> list:
-    """:func:`literature_rows` of the design for its player (sex, body weight x stature)."""
-    g = float(np.linalg.norm(load("body").array("gravity.g", "m/s^2", (3,))))
-    pl = d.request.player
-    return literature_rows(d.result, pl.sex, g * pl.mass * pl.height)
+    """:func:`literature_rows` of the design for its player (sex, body weight x stature); computed
+    once per design (a copy returned)."""
+    if "literature" not in d.cache:
+        g = float(np.linalg.norm(load("body").array("gravity.g", "m/s^2", (3,))))
+        pl = d.request.player
+        d.cache["literature"] = literature_rows(d.result, pl.sex, g * pl.mass * pl.height)
+    return copy.deepcopy(d.cache["literature"])
 
 
 #: The literature row judged against the internal-rotation band (``data/laws.toml``
@@ -1065,7 +1123,13 @@ def plausibility(d: Design) -> dict:
     ``reasons`` are the failed checks, one short sentence each; ``not_evaluable`` the literature rows
     the chain cannot show (no model value, e.g. the values at MER on a chain without an elbow);
     ``not_judged`` the rows no band applies to (angles). The chains have no joint-torque limits (the
-    torques are results, compared with the literature)."""
+    torques are results, compared with the literature). Computed once per design (a copy returned)."""
+    if "plausibility" not in d.cache:
+        d.cache["plausibility"] = _plausibility(d)
+    return copy.deepcopy(d.cache["plausibility"])
+
+
+def _plausibility(d: Design) -> dict:
     r, lim = d.result, PlausibilityLimits.from_data()
     checks, caps = cap_checks(d, lim)
     checks += rom_checks(r, lim)
@@ -1114,6 +1178,88 @@ def impact_posture_inputs(r: pipeline.ServeResult) -> dict:
                           "weight": float(w[j - 1]), "source": spec.entries["ik.held"].source} for j in held}
 
 
+#: The per-serve fields of ``results.json`` that describe the paper's cubic swing (its duration
+#: rule, its KKT fit and the fit's sweep over T, the QP cross-check): left out of the entry of a
+#: design on another law, whose own swing :func:`swing_record` describes.
+CUBIC_FIELDS = ("T_rule", "kkt_residual", "kkt_multipliers", "kkt_residual_sweep", "solver_agreement")
+
+
+def _json_scalar(v):
+    """``v`` as a JSON number, bool or string when it is one (numpy scalars too), else ``None``."""
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, str):
+        return v
+    return None
+
+
+def how_T_was_chosen(d: Design) -> str:
+    """How the swing's duration was chosen, in words (``data/trajectory.toml`` for the cubic,
+    ``data/laws.toml`` window and torque.T_rule for the other laws)."""
+    r, req = d.result, d.request
+    if req.T is not None:
+        return "requested (model.T)"
+    if r.law_result is None:
+        return f"the cubic's rule {r.swing_time.rule!r} (data/trajectory.toml)"
+    if r.law_result.info.get("T_grid") is not None:
+        n = len(r.law_result.info["T_grid"]["T"])
+        return f"the {req.law} law's least cost on the {n}-point window grid (data/laws.toml [window])"
+    return "the effort law's choice, its least cost on the window grid (data/laws.toml torque.T_rule = effort)"
+
+
+def limit_excess(d: Design) -> dict:
+    """How far the swing's samples leave the chain's ranges of motion (rad) and the player's joint
+    speed caps (rad/s, :class:`servelib.laws.LawSettings` for the player's sex): the largest excess
+    over the samples of the result (0 inside) and the joint where it occurs."""
+    r = d.result
+    p = ik.IKParams.for_model(r.model)
+    rom = np.maximum(np.max(r.q - p.upper, axis=0), np.max(p.lower - r.q, axis=0))
+    tp = trajectory.TrajectoryParams.for_model(r.model, sex=d.request.player.sex)
+    caps = laws.LawSettings.from_data(r.model, traj=tp).speed_cap
+    over = np.where(np.isfinite(caps), np.max(np.abs(r.qd), axis=0) - np.where(np.isfinite(caps), caps, 0.0), -np.inf)
+    j, k = int(np.argmax(rom)), int(np.argmax(over))
+    return {"range_of_motion_rad": max(0.0, float(rom[j])),
+            "range_of_motion_joint": f"theta{j + 1}" if rom[j] > 0 else None,
+            "speed_cap_rad_s": max(0.0, float(over[k])) if np.isfinite(over[k]) else 0.0,
+            "speed_cap_joint": f"theta{k + 1}" if over[k] > 0 else None}
+
+
+def swing_record(d: Design) -> dict:
+    """``results.json`` ``swing``: the swing the design used. ``{"law", "T", "T_chosen_by", "solver",
+    "status", "iterations", "stop", "tolerances", "cost", "cost_name", "residuals", "limit_excess",
+    "diagnostics", "T_grid"}``: for the paper's cubic the closed form's KKT residual and its rule; for
+    another law (:mod:`servelib.laws`) the law's own solver, status, iteration count, stop reason,
+    boundary residuals (``q(0) - theta^I``, ``q(T) - theta^f`` rad, ``J dq/dt(T) - v`` m/s) and the
+    scalar entries of its ``info`` (QP iterations, external-rotation rounds and violation, ...)."""
+    r, req = d.result, d.request
+    excess = limit_excess(d)
+    if r.law_result is None:
+        sw = r.swing
+        return {"law": "paper", "T": float(sw.T), "T_chosen_by": how_T_was_chosen(d), "T_rule": r.swing_time.rule,
+                "solver": "closed form KKT (Sec. 4)", "status": "solved", "iterations": 0, "stop": "closed form",
+                "tolerances": {}, "cost": None, "cost_name": None,
+                "residuals": {"kkt_residual": float(sw.kkt.residual),
+                              "impact_velocity_m_s": float(np.linalg.norm(r.v_head[-1] - r.posture.racket.v_racket_W))},
+                "limit_excess": excess, "diagnostics": {}, "T_grid": None}
+    L = r.law_result
+    info = {k: _json_scalar(v) for k, v in L.info.items() if _json_scalar(v) is not None}
+    grid = L.info.get("T_grid")
+    return {"law": L.law, "T": float(L.T), "T_chosen_by": how_T_was_chosen(d), "solver": L.solver,
+            "status": L.status, "iterations": int(L.iterations),
+            "stop": str(L.info.get("stop", L.status)),
+            "tolerances": {k: _json_scalar(v) for k, v in L.tolerances.items()},
+            "cost": float(L.cost), "cost_name": L.cost_name,
+            "residuals": {"q_initial_rad": float(np.max(np.abs(L.residual_q0))),
+                          "q_final_rad": float(np.max(np.abs(L.residual_qT))),
+                          "impact_velocity_m_s": float(np.linalg.norm(L.residual_v))},
+            "limit_excess": excess, "diagnostics": info,
+            "T_grid": None if grid is None else {"T": pipeline._list(grid["T"]), "cost": pipeline._list(grid["cost"])}}
+
+
 def results(d: Design, provenance: dict | None = None) -> dict:
     """``results.json`` of a design: ``{"mode": "design", "frame", "request", "player",
     "bounce_point_court", "serves": {name: <reproduce's per-serve entry>}}`` (``paper/README.md``).
@@ -1122,6 +1268,8 @@ def results(d: Design, provenance: dict | None = None) -> dict:
     r, pl = d.result, plausibility(d)
     entry = pipeline.serve_entry(r, {"paper": None, "physics": None,
                                      "physics_mode": pipeline._list(r.launch.launch_velocity)})
+    if r.law_result is not None:
+        entry = {k: v for k, v in entry.items() if k not in CUBIC_FIELDS} | {"law": r.law_result.law}
     out = {"mode": "design", "chain": r.model.name,
            "frame": ("paper frame: x toward the server's dominant side, y toward the net, z up; the "
                      "request's court points are mirrored x -> -x for a left-hander"),
@@ -1136,6 +1284,7 @@ def results(d: Design, provenance: dict | None = None) -> dict:
            "verdict": verdict(pl),
            "warnings": list(d.warnings),
            "impact_posture_inputs": impact_posture_inputs(r),
+           "swing": swing_record(d),
            "serves": {d.request.name: entry}}
     if provenance is not None:
         out["provenance"] = provenance
@@ -1145,30 +1294,93 @@ def results(d: Design, provenance: dict | None = None) -> dict:
 # --------------------------------------------------------------------------------------------------
 # Artifacts
 # --------------------------------------------------------------------------------------------------
-def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("png",)) -> list:
-    """The design's figures (``servelib.figures``): ``Angle7To10``, ``<kind>Serve3D`` (kinogram at
-    ``data/pipeline.toml`` ``snapshot_s``, body frame of the paper: a left-hander is drawn as the
-    mirrored, right-handed chain) and ``torque7..10``."""
+def mirror_x(a) -> np.ndarray:
+    """Points or directions ``(..., 3)`` mirrored ``x -> -x`` (a copy)."""
+    a = np.array(a, dtype=float)
+    a[..., 0] *= -1.0
+    return a
+
+
+def _mirror_rotations(R) -> np.ndarray:
+    """Rotations ``(..., 3, 3)`` conjugated by the mirror ``M = diag(-1, 1, 1)``: ``M R M``, the
+    rotation of the mirrored body (a point ``o + R p`` goes to ``M o + (M R M) (M p)``)."""
+    R = np.array(R, dtype=float)
+    R[..., 0, 1:] *= -1.0
+    R[..., 1:, 0] *= -1.0
+    return R
+
+
+def mirror_state(st):
+    """A :class:`servelib.kinematics.ChainState` mirrored ``x -> -x``: points, joint axes, racket
+    heading and face normal mirrored, body and joint rotations ``M R M``; the angles ``q`` stay the
+    paper-frame ones they were computed from. How a left-hander is drawn and recorded in the court
+    frame (the computation runs on the mirrored, right-handed chain in the paper's frame)."""
+    return dataclasses.replace(st, R_joint=_mirror_rotations(st.R_joint), o_joint=mirror_x(st.o_joint),
+                               axis_W=mirror_x(st.axis_W), R_body=_mirror_rotations(st.R_body),
+                               o_body=mirror_x(st.o_body), r_head_W=mirror_x(st.r_head_W),
+                               v_rkt_W=mirror_x(st.v_rkt_W), n_rkt_W=mirror_x(st.n_rkt_W))
+
+
+def court_snapshots(sn, player: body.Player):
+    """Kinogram snapshots (:class:`servelib.trajectory.Snapshots`, paper frame) in the fixed court
+    frame of ``player``: unchanged for a right-hander, mirrored ``x -> -x`` for a left-hander."""
+    if hand_sign(player) > 0:
+        return sn
+    return dataclasses.replace(sn, state=mirror_state(sn.state), v_head=mirror_x(sn.v_head))
+
+
+def court_recording_data(data, player: body.Player):
+    """A design's :class:`servelib.recording.ServeRecordingData` (paper frame) in the fixed court
+    frame of ``player``: for a left-hander the chain, the stance, the racket-head velocity and the
+    ball's flight and bounce mirrored ``x -> -x`` (angles and torques stay the paper-frame ones)."""
+    if hand_sign(player) > 0:
+        return data
+    opt = lambda a: None if a is None else mirror_x(a)  # noqa: E731
+    return dataclasses.replace(
+        data, chain=mirror_state(data.chain), racket_velocity=mirror_x(data.racket_velocity),
+        ball_r=mirror_x(data.ball_r), ball_v=opt(data.ball_v), bounce_point=opt(data.bounce_point),
+        server_position=mirror_x(data.server_position),
+        ghost_chain=None if data.ghost_chain is None else mirror_state(data.ghost_chain))
+
+
+def design_figures(d: Design) -> dict:
+    """``{label: Figure}`` of the design (drawn, not saved; the verdict note under each):
+    ``Angle7To10``, ``<kind>Serve3D`` (kinogram at ``data/pipeline.toml`` ``snapshot_s`` in the
+    fixed court frame: a left-hander is drawn mirrored ``x -> -x``, as seen on court) and
+    ``torque7..10`` (on another chain ``jointAngles``, ``<kind>Serve3D``, ``jointTorques``)."""
     import matplotlib.pyplot as plt
 
     from servelib.figures import dynamics as fig_dyn
     from servelib.figures import trajectory as fig_traj
-    from servelib.figures.style import save_figure
 
-    r, k = d.result, d.request.kind
+    r, k, pl = d.result, d.request.kind, d.request.player
     cfg = pipeline.PipelineConfig.from_data()
-    snaps = {k: pipeline.result_snapshots(r, cfg.snapshot_s)}
-    paths = {k: pipeline.result_snapshots(r, np.linspace(0, 1, cfg.head_path_samples)).state.r_head_W}
+    snaps = {k: court_snapshots(pipeline.result_snapshots(r, cfg.snapshot_s), pl)}
+    head = pipeline.result_snapshots(r, np.linspace(0, 1, cfg.head_path_samples)).state.r_head_W
+    paths = {k: head if hand_sign(pl) > 0 else mirror_x(head)}
     tp = trajectory.TrajectoryParams.from_data()
     model = None if r.model.name == DEFAULT_CHAIN else r.model   # the paper's chain: the paper's figures
     figs = fig_traj.trajectory_figures({k: (r.s, r.q)}, snaps, {k: r.sweep}, {k: r.swing.T},
                                        (tp.T_min, tp.T_max), paths=paths, model=model)
     plt.close(figs.pop("TSweep"))  # the residual-flatness check of Sec. 4.3 is in results.json
     figs.update(fig_dyn.torque_figures({k: r.torques}, {k: r.s}, model=model))
+    title = figs[fig_traj.LABELS_3D[k]]._suptitle
+    if hand_sign(pl) < 0 and title is not None:
+        title.set_text(title.get_text() + " (left-handed: the court frame, mirrored x -> -x)")
     note = verdict_note(plausibility(d))
-    written = []
-    for label, fig in figs.items():
+    for fig in figs.values():
         annotate_verdict(fig, note)
+    return figs
+
+
+def write_figures(d: Design, out_dir, *, provenance: dict, formats: tuple = ("png",)) -> list:
+    """Save :func:`design_figures` into ``out_dir`` in ``formats``; the written paths."""
+    import matplotlib.pyplot as plt
+
+    from servelib.figures.style import save_figure
+
+    written = []
+    for label, fig in design_figures(d).items():
         written += save_figure(fig, out_dir, label, mode="physics", provenance=provenance, formats=formats)
         plt.close(fig)
     return written
@@ -1213,7 +1425,8 @@ def design_tables_markdown(d: Design) -> str:
 
 
 def write_design_recording(d: Design, path, *, provenance: dict) -> Path:
-    """``serve.rrd`` of the design: the serve under its own name (coloured by its kind), with the
+    """``serve.rrd`` of the design (in the fixed court frame: a left-hander mirrored ``x -> -x``,
+    :func:`court_recording_data`): the serve under its own name (coloured by its kind), with the
     ball's speed and bounce, the anatomical moments, the design's tables, the model parameters
     (every assumed or literature input, and the player) and the provenance."""
     from servelib import artifacts, ledger
@@ -1222,7 +1435,7 @@ def write_design_recording(d: Design, path, *, provenance: dict) -> Path:
     from servelib.io import atomic_write_bytes
 
     name = re.sub(r"[^A-Za-z0-9_-]", "_", d.request.name)
-    data = artifacts.recording_data(d.result, kind=d.request.kind)
+    data = court_recording_data(artifacts.recording_data(d.result, kind=d.request.kind), d.request.player)
     params = {f"{stem}.{e.key}": e for stem, e in ledger.assumption_entries()}
     params.update({f"player.{k}": v for k, v in d.request.player.as_dict().items()})
     blob = rec.recording_bytes(name, {name: data}, "physics", (design_tables_markdown(d), params, provenance),
@@ -1302,7 +1515,8 @@ def write_design(d: Design, out, *, figures: bool = True, recording: bool = True
 
 def command_line(req: ServeRequest) -> str:
     """The canonical command recorded in the artifacts."""
-    return "servelib serve " + " ".join(f"{k}={v}" for k, v in req.as_dict().items() if v is not None)
+    return "servelib serve " + " ".join(f"{k}={v}" for k, v in req.as_dict().items()
+                                        if v is not None and k != "speed_requested")
 
 
 def design(request: ServeRequest, out, *, figures: bool = True, recording: bool = True, pdf: bool = False,
@@ -1347,7 +1561,8 @@ def summary_line(d: Design) -> str:
     net = r.launch.judgement.net_clearance
     head = (f"{d.what} ({req.player.height:.2f} m, {req.player.mass:.0f} kg, {req.player.sex}, "
             f"{req.player.hand}-handed, {req.court} court): bounces at {_fmt_point(b)} m, clears the net by "
-            f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s, "
+            f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s"
+            f"{'' if r.law_result is None else f' ({r.law_result.law} law)'}, "
             f"hip {r.posture.ik.hip_height:.2f} m, racket head "
             f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; ")
     said = "; " + verdict(plausibility(d))
