@@ -53,7 +53,7 @@ TABLES = {
     "literature": ("fleisig2003", "elliott2003", "reid2007", "wrist_strength"),
     "paper": ("serve", "targets", "figure1", "claims"),
     "pipeline": ("sampling", "recipe", "replay"),
-    "serve": ("request", "plausibility", "limits"),
+    "serve": ("request", "targets", "plausibility", "limits", "squad"),
     "trajectory": ("preparation", "joints", "swing_time", "evaluation", "physiology"),
     "uncertainty": ("inputs", "study"),
 }
