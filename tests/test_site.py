@@ -611,8 +611,12 @@ def test_viewer_shows_every_recording(served, browser):
                 (build.out.parent / f"viewer-{rel.replace('/', '-')}.png").write_bytes(png)
                 break
         stored = _blueprint_views(build.out / "recordings" / rel)
-        state = _views_shown(browser)
-        missing = sorted(v for v in stored if v not in state)
+        while True:   # the first frame can precede the decoded file (a loaded machine): wait for the layout
+            state = _views_shown(browser)
+            missing = sorted(v for v in stored if v not in state)
+            if not missing or time.monotonic() - t0 > VIEWER_TIMEOUT:
+                break
+            browser.drain(1.0)
         report[rel] = (shown, colours, round(spread, 1), f"{len(stored) - len(missing)} of {len(stored)} views")
         assert shown is not None, f"{rel}: no recording frame within {VIEWER_TIMEOUT} s ({colours} colours)"
         assert len(stored) >= 20 and not missing, f"{rel}: the viewer does not show the stored layout: {missing[:5]}"
