@@ -889,12 +889,58 @@ def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Des
             raise type(exc)(f"{exc}; {fix}") from exc
     player_body = body.player_body(req.player, P.model)
     with pipeline._stage("trajectory (Sec. 4)", timings, progress):
-        swing = pipeline.plan_serve_swing(P, trajectory.TrajectoryParams.for_model(P.model, sex=req.player.sex),
-                                          req.T, law=req.law,
-                                          body=player_body, cross_check=cross_check)
+        tp = trajectory.TrajectoryParams.for_model(P.model, sex=req.player.sex)
+        try:
+            swing = pipeline.plan_serve_swing(P, tp, req.T, law=req.law, body=player_body, cross_check=cross_check)
+        except SolverError as exc:
+            fix = swing_fix(req, P, tp, player_body)
+            if fix is None:
+                raise
+            raise SolverError(f"{exc}; {fix}") from exc
     with pipeline._stage("inverse dynamics (Sec. 5)", timings, progress):
         res = pipeline.serve_result(launch, P, *swing, player_body, cfg)
     return Design(request=req, result=res, side=side, timings=timings, warnings=tuple(request_warnings(req)))
+
+
+#: Durations tried by :func:`swing_fix`: the nearest this many of the law's window grid.
+SWING_FIX_DURATIONS = 2
+
+
+def swing_fix(req: ServeRequest, P, tp, player_body) -> str | None:
+    """A verified way out of a swing the requested law does not solve: a duration ``T`` of the
+    law's window (``data/laws.toml`` [T], :func:`servelib.laws.common.T_grid`) for which the same
+    law solves, tried from the nearest to the failed one (the requested ``T``, or the law's own
+    choice, which for both laws is the effort law's; the window's middle when even that fails), at
+    most :data:`SWING_FIX_DURATIONS` of them, else
+    the other optimising law (effort for torque and torque for effort) at the requested ``T``; each
+    tried by solving it. ``None`` when none solves or the law has no alternatives (the closed forms)."""
+    from servelib.laws.common import LawSettings, T_grid
+
+    others = {"torque": "effort", "effort": "torque"}
+    if req.law not in others:
+        return None
+
+    def solves(law, T):
+        try:
+            pipeline.plan_serve_swing(P, tp, T, law=law, body=player_body, cross_check=False)
+        except ServelibError:
+            return False
+        return True
+
+    grid = T_grid(LawSettings.from_data(P.model))
+    failed = req.T
+    if failed is None:   # the law's own choice of T: the torque law takes the effort law's, the effort law its own
+        try:
+            failed = pipeline.plan_serve_swing(P, tp, None, law="effort", body=player_body, cross_check=False)[3].T
+        except ServelibError:
+            failed = float(np.median(grid))
+    order = [t for t in grid[np.argsort(np.abs(grid - failed), kind="stable")] if not np.isclose(t, failed)]
+    for T in order[:SWING_FIX_DURATIONS]:
+        if solves(req.law, float(T)):
+            return f"the {req.law} law solves it with T = {T:.3g} s (model.T, --T {T:.3g})"
+    if solves(others[req.law], req.T):
+        return f"the {others[req.law]} law solves it (model.law = \"{others[req.law]}\", --law {others[req.law]})"
+    return None
 
 
 def swing_outside_rom(r: pipeline.ServeResult) -> dict:
@@ -1394,7 +1440,7 @@ def _cell(v) -> str:
         return str(v).replace("|", "/")
     if isinstance(v, (list, tuple, np.ndarray)):
         return "(" + ", ".join(_cell(x) for x in np.asarray(v, dtype=float).ravel().tolist()) + ")"
-    return f"{float(v):.4g}"
+    return f"{float(v) + 0.0:.4g}"   # + 0.0: no "-0"
 
 
 def design_tables_markdown(d: Design) -> str:

@@ -983,3 +983,43 @@ def test_a_left_hander_is_drawn_and_recorded_mirrored(tmp_path):
     np.testing.assert_allclose(gl["joints"], gr["joints"] * [-1.0, 1.0, 1.0], atol=1e-6)   # float32 in the file
     assert gl["stance"][0] > 0 > gr["stance"][0]   # the deuce half is x > 0 in the court frame
     np.testing.assert_allclose(gl["stance"], gr["stance"] * [-1.0, 1.0, 1.0], atol=0)
+
+
+def test_a_swing_the_law_does_not_solve_is_refused_with_a_duration_that_does(monkeypatch):
+    """A swing law that fails (here the effort law made to fail at the duration it would choose and at
+    the next one of its window) is refused with a duration of the window for which it was solved;
+    applying that T designs, at that T; with the law failing everywhere the fix names the
+    other optimising law, and applying it designs too."""
+    from servelib import laws
+    from servelib.errors import SolverError
+    from servelib.laws.common import LawSettings, T_grid
+
+    tables = {"ball": {"speed": 45}, "aim": {"target": "T"}, "model": {"law": "effort"}}
+    chosen = serve.solve(serve.ServeRequest.from_dict(tables)).result.t[-1]
+    grid = T_grid(LawSettings.from_data(serve.chain_for(serve.ServeRequest.from_dict(tables))[0]))
+    near = grid[np.argsort(np.abs(grid - chosen), kind="stable")]
+    bad = {round(float(chosen), 9), round(float(near[1]), 9)}   # the law's own choice and its neighbour
+    real = laws.plan
+
+    def failing(law, *a, **kw):
+        out = real(law, *a, **kw)
+        if law == "effort" and round(float(out.T), 9) in bad:
+            raise SolverError(f"effort law: made to fail at T = {out.T:g} s")
+        return out
+
+    monkeypatch.setattr(laws, "plan", failing)
+    with pytest.raises(SolverError, match="made to fail") as e:
+        serve.solve(serve.ServeRequest.from_dict(tables))
+    import re
+
+    m = re.search(r"the effort law solves it with T = ([0-9.]+) s \(model.T, --T ([0-9.]+)\)", str(e.value))
+    want = float(m.group(2))
+    assert round(want, 9) not in bad and np.min(np.abs(grid - want)) < 1e-3
+    d = serve.solve(serve.ServeRequest.from_dict({**tables, "model": {"law": "effort", "T": want}}))
+    assert d.result.t[-1] == pytest.approx(want)
+
+    monkeypatch.setattr(laws, "plan", lambda law, *a, **kw: (_ for _ in ()).throw(SolverError("fails"))
+                        if law == "effort" else real(law, *a, **kw))
+    with pytest.raises(SolverError, match='the torque law solves it') as e:
+        serve.solve(serve.ServeRequest.from_dict(tables))
+    assert serve.solve(serve.ServeRequest.from_dict({**tables, "model": {"law": "torque"}})).result.law == "torque"
