@@ -509,7 +509,7 @@ def test_every_page_loads_without_errors_images_and_links_resolve(served, browse
         browser.window(width, height)
         for page in pages:
             if page.startswith("recordings-pages/"):
-                continue  # with the viewer: test_viewer_shows_every_recording
+                continue  # with the viewer: test_viewer_shows_the_stored_layout
             browser.goto(base + page)
             bad = _page_problems(browser, width)
             typeset += browser.eval("document.querySelectorAll('.MathJax, .MathJax_Display').length")
@@ -582,10 +582,37 @@ def _views_shown(browser) -> set:
     return bytes(raw).decode("utf-8", errors="replace")
 
 
-def test_viewer_shows_every_recording(served, browser):
+#: The recordings the viewer is watched on until it shows them: one file of several serves and one of
+#: a single serve, one of each mode. Every file of one kind carries the same stored layout
+#: (servelib.recording.build_blueprint depends only on the serves and the chain); the other
+#: recordings' pages are checked without waiting for the viewer (test_every_recording_page_refers_to_its_file).
+VIEWER_RECORDINGS = ("paper/serve_all.rrd", "physics/serve_flat.rrd")
+
+
+def test_every_recording_page_refers_to_its_file(served):
+    """Each recording's page frames the site's web viewer (served) on that file (served) and every
+    same-site address on the page answers."""
+    base, build = served
+    assert set(VIEWER_RECORDINGS) <= set(build.recordings), build.recordings
+    for rel in build.recordings:
+        page = "recordings-pages/" + rel[:-4].replace("/", "-") + ".html"
+        text = (build.out / page).read_text(encoding="utf-8")
+        rrds = re.findall(r'<iframe class="rerun-viewer" data-rrd="([^"]+)"', text)
+        assert len(rrds) == 1 and urllib.parse.urljoin(base + page, rrds[0]) == base + "recordings/" + rel, (page, rrds)
+        viewer = re.findall(r'const src = "([^"?]+)\?', text)
+        assert len(viewer) == 1, page
+        hrefs = {urllib.parse.urljoin(base + page, html.unescape(h)).split("#")[0]
+                 for h in re.findall(r'(?:href|src)="([^"]+)"', text) if not h.startswith(("about:", "data:"))}
+        hrefs |= {base + "recordings/" + rel, urllib.parse.urljoin(base + page, viewer[0])}
+        for href in sorted(h for h in hrefs if h.startswith(base)):
+            with urllib.request.urlopen(urllib.request.Request(href, method="HEAD"), timeout=10) as r:
+                assert r.status == 200, (page, href)
+
+
+def test_viewer_shows_the_stored_layout(served, browser):
     base, build = served
     report = {}
-    for rel in build.recordings:
+    for rel in VIEWER_RECORDINGS:
         page = "recordings-pages/" + rel[:-4].replace("/", "-") + ".html"
         t0 = time.monotonic()
         browser.goto(base + page)
