@@ -1072,12 +1072,9 @@ class PlausibilityLimits:
 
     @classmethod
     def from_data(cls) -> "PlausibilityLimits":
-        d = load("laws")
-        return cls(ir_band=(d.number("plausibility.ir_low", "1", 0.0, 10.0),
-                            d.number("plausibility.ir_high", "1", 0.0, 10.0)),
-                   trunk_max=d.number("plausibility.trunk_max", "N m", 1.0, 1e5),
-                   speed_factor=d.number("plausibility.speed_factor", "1", 1.0, 10.0),
-                   at_cap_fraction=d.number("plausibility.at_cap_fraction", "1", 0.0, 1.0),
+        from servelib.laws.compare import plausibility_bounds   # the laws' goals read the same bounds
+
+        return cls(**plausibility_bounds(),
                    rom_tolerance=load("serve").number("plausibility.rom_tolerance", "deg", 0.0, 90.0))
 
 

@@ -327,12 +327,15 @@ def squad_markdown(rows: list, title: str = "Squad") -> str:
 #: Marker per literature quantity in ``squad.png`` (cycled).
 MARKERS = ("o", "s", "^", "v", "D", "P", "p", "<", ">", "*", "h")
 PLAUSIBLE_COLOR, IMPLAUSIBLE_COLOR, REFUSED_COLOR = "tab:green", "tab:red", "0.55"
+#: The colour of a ratio below zero (the design's value of the other sign), drawn at its magnitude.
+OPPOSITE_SIGN_COLOR = "0.35"
 
 
 def squad_figure(rows: list):
     """The squad at a glance: per design (x, players and serves) its literature ratios (y, log
-    scale, one marker per quantity; 1 = the measured mean of the player's sex), green for a
-    plausible design, red for one that is not; a refused request marked and labelled at the axis's
+    scale, one marker per quantity; 1 = the measured mean of the player's sex, or the pooled one),
+    green for a plausible design, red for one that is not, grey at its magnitude for a value of the
+    opposite sign to the measured one (a moment at MER turning the other way); a refused request marked and labelled at the axis's
     foot. The plausibility band of the internal-rotation moment shaded (``data/laws.toml``)."""
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -346,7 +349,7 @@ def squad_figure(rows: list):
     lim = serve.PlausibilityLimits.from_data()
     ax.axhline(1.0, color="0.3", lw=0.8)
     ax.axhspan(*lim.ir_band, color="0.92", zorder=0)
-    vals = [v for r in rows for v in r.get("ratios", {}).values() if v and v > 0]
+    vals = [abs(v) for r in rows for v in r.get("ratios", {}).values() if v]
     lo = min(vals + [lim.ir_band[0]]) / 1.5
     for i, r in enumerate(rows):
         if r["status"] == "refused":
@@ -356,9 +359,10 @@ def squad_figure(rows: list):
         col = PLAUSIBLE_COLOR if r["plausible"] else IMPLAUSIBLE_COLOR
         for k, q in enumerate(qs):
             v = r["ratios"].get(q)
-            if v is not None and v > 0:
-                ax.plot([i], [v], marker=MARKERS[k % len(MARKERS)], color=col,
-                        mfc=col if r["plausible"] else "none", ms=4, mew=0.9, ls="none", alpha=0.9)
+            if v:   # a value of the opposite sign to the measured one at its magnitude, grey
+                c = col if v > 0 else OPPOSITE_SIGN_COLOR
+                ax.plot([i], [abs(v)], marker=MARKERS[k % len(MARKERS)], color=c,
+                        mfc=c if r["plausible"] else "none", ms=4, mew=0.9, ls="none", alpha=0.9)
     ax.set_yscale("log")
     ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
     ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
@@ -367,7 +371,7 @@ def squad_figure(rows: list):
     ax.set_xlim(-0.6, n - 0.4)
     ax.set_xticks(range(n))
     ax.set_xticklabels([r["design"] for r in rows], rotation=45, ha="right", fontsize=5.5)
-    ax.set_ylabel("design / measured mean (player's sex)")
+    ax.set_ylabel("design / measured mean (player's sex, or pooled)")
     ax.set_title(f"Squad: {n} requests beside the literature "
                  f"({sum(bool(r.get('plausible')) for r in rows)} plausible, "
                  f"{sum(r['status'] == 'refused' for r in rows)} refused)", fontsize=8)
@@ -375,8 +379,9 @@ def squad_figure(rows: list):
                for k in range(len(qs))]
     handles += [Line2D([], [], marker="o", color=PLAUSIBLE_COLOR, ls="none", ms=4),
                 Line2D([], [], marker="o", color=IMPLAUSIBLE_COLOR, mfc="none", ls="none", ms=4),
+                Line2D([], [], marker="o", color=OPPOSITE_SIGN_COLOR, mfc="none", ls="none", ms=4),
                 Line2D([], [], marker="x", color=REFUSED_COLOR, ls="none", ms=5), Patch(color="0.92")]
-    labels = list(qs) + ["plausible design", "not plausible", "refused",
+    labels = list(qs) + ["plausible design", "not plausible", "of the opposite sign (at |ratio|)", "refused",
                          f"{lim.ir_band[0]:g}-{lim.ir_band[1]:g} x the mean (the moments' band)"]
     ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=5.5, frameon=False)
     return fig

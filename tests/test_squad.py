@@ -124,7 +124,8 @@ def test_default_serves_for_every_player_and_a_refused_value(tmp_path):
 
 def test_squad_figure_colours_each_design_by_its_verdict():
     """squad.png's data: each ratio of a plausible design drawn filled green at its value, of an
-    implausible one open red, a refused request one grey cross and no ratio."""
+    implausible one open red, one below zero (the other sign) grey at its magnitude, a refused
+    request one grey cross and no ratio."""
     from matplotlib.colors import to_rgba
 
     from servelib import squad
@@ -133,7 +134,9 @@ def test_squad_figure_colours_each_design_by_its_verdict():
              "ratios": {"q1": 0.8, "q2": 1.3}, "reasons": []},
             {"design": "b", "player": "b", "serve": "kick", "status": "designed", "plausible": False,
              "ratios": {"q1": 2.5}, "reasons": ["too fast"]},
-            {"design": "c", "player": "c", "serve": "slice", "status": "refused", "reason": "net"}]
+            {"design": "c", "player": "c", "serve": "slice", "status": "refused", "reason": "net"},
+            {"design": "d", "player": "d", "serve": "kick", "status": "designed", "plausible": False,
+             "ratios": {"q1": -0.13}, "reasons": ["moment of the other sign"]}]
     ax = squad.squad_figure(rows).axes[0]
     pts = [(float(ln.get_xdata()[0]), float(ln.get_ydata()[0]), ln) for ln in ax.lines if len(ln.get_xdata()) == 1]
     green, red = to_rgba(squad.PLAUSIBLE_COLOR), to_rgba(squad.IMPLAUSIBLE_COLOR)
@@ -144,7 +147,10 @@ def test_squad_figure_colours_each_design_by_its_verdict():
         assert (ln.get_markerfacecolor() != "none") == filled
     crosses = [ln for x, _, ln in pts if x == 2.0]
     assert len(crosses) == 1 and crosses[0].get_marker() == "x"
-    assert len(pts) == 4
+    # a ratio below zero (the other sign) is drawn, grey, at its magnitude, not dropped by the log axis
+    ln = at[(3.0, 0.13)]
+    assert to_rgba(ln.get_color()) == to_rgba(squad.OPPOSITE_SIGN_COLOR) and ax.get_ylim()[0] < 0.13
+    assert len(pts) == 5
 
 
 def test_a_design_name_of_dots_is_bad_input(tmp_path, capsys):

@@ -18,7 +18,7 @@ Both are sufficient (slightly conservative) conditions, linear in the control po
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -569,11 +569,9 @@ def with_rows(qp: "SplineQP", l, u, G, h) -> tuple:
     """``(qp', l', u')``: ``qp`` with the rows ``G x <= h`` whose bound is finite appended after its
     speed caps (a row without a bound would be a zero row, which an active-set solver may cycle on),
     and the bounds ``l``, ``u`` extended to them."""
-    import dataclasses
-
     keep = h < 1e29
     G, h = G[keep], h[keep]
-    return (dataclasses.replace(qp, A=sp.vstack([qp.A, sp.csc_matrix(G)], format="csc")),
+    return (replace(qp, A=sp.vstack([qp.A, sp.csc_matrix(G)], format="csc")),
             np.concatenate([l, np.full(h.size, -1e30)]), np.concatenate([u, h]))
 
 

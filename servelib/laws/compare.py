@@ -37,6 +37,17 @@ from servelib.params import load
 SEQUENCE = ("torso", "arm", "hand", "racket")
 
 
+def plausibility_bounds() -> dict:
+    """The bounds of ``data/laws.toml`` [plausibility] that a swing's goals and a design's verdict
+    share: ``ir_band`` (lo, hi) x Elliott et al.'s mean, ``trunk_max`` N m, ``speed_factor`` x
+    Fleisig et al.'s mean, ``at_cap_fraction`` of a joint's speed cap (1)."""
+    d = load("laws")
+    return {"ir_band": (d.number("plausibility.ir_low", "1", 0.0, 10.0), d.number("plausibility.ir_high", "1", 0.0, 10.0)),
+            "trunk_max": d.number("plausibility.trunk_max", "N m", 1.0, 1e5),
+            "speed_factor": d.number("plausibility.speed_factor", "1", 1.0, 10.0),
+            "at_cap_fraction": d.number("plausibility.at_cap_fraction", "1", 0.0, 1.0)}
+
+
 @dataclass(frozen=True)
 class Plausibility:
     """The goals a plausible swing meets (``data/laws.toml`` [plausibility]) and the anchors.
@@ -73,13 +84,10 @@ class Plausibility:
         group = {"male": "men", "female": "women"}[traj.sex]
         return cls(ir_reference=lit.number(f"elliott2003.{group}.shoulder_internal_rotation_moment", "N m"),
                    hadd_reference=lit.number(f"elliott2003.{group}.shoulder_horizontal_adduction_moment", "% BW height"),
-                   ir_band=(d.number("plausibility.ir_low", "1", 0.0, 10.0), d.number("plausibility.ir_high", "1", 0.0, 10.0)),
-                   trunk_max=d.number("plausibility.trunk_max", "N m", 1.0, 1e5),
-                   speed_factor=d.number("plausibility.speed_factor", "1", 1.0, 10.0),
+                   **plausibility_bounds(),
                    fleisig=dict(traj.physiology or {}),
                    bw_height=float(np.linalg.norm(b.array("gravity.g", "m/s^2", (3,))))
                    * b.number("subject.mass", "kg") * b.number("subject.stature", "m"),
-                   at_cap_fraction=d.number("plausibility.at_cap_fraction", "1", 0.0, 1.0),
                    mer_min_elbow_flexion=np.deg2rad(d.number("events.mer_min_elbow_flexion", "deg", 0.0, 90.0)),
                    er_branch_low=np.deg2rad(d.number("events.er_branch_low", "deg", -360.0, 360.0)), sex=traj.sex,
                    fleisig_sign=dict(traj.physiology_sign or {}))
