@@ -305,6 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for sig, handler in old_handlers.items():
             signal.signal(sig, handler)
+        io.forget_signals()
     if debug and err is not None:
         traceback.print_exception(err)
     sys.stderr.write(f"servelib: error: {msg}\n")

@@ -425,13 +425,20 @@ def _stage_parent(dest: Path) -> Path:
     return parent
 
 
-_SIGNALS = {"depth": 0, "signum": None}
+_SIGNALS = {"depth": 0, "signum": None, "seen": None}
 
 
 def on_signal(signum, frame) -> None:
     """SIGINT/SIGTERM handler (:func:`install_signal_handlers`): raises :class:`Interrupted`, or,
     inside :func:`deferred_signals` (a swap in progress), records the signal for the swap to act
-    on at its next step (:func:`_raise_if_signalled`)."""
+    on at its next step (:func:`_raise_if_signalled`).
+
+    The first signal is also remembered for the rest of the run (:func:`signal_seen`): a library
+    that catches the :class:`Interrupted` it raised (a bare ``except`` around an import of an
+    extension module) cannot make the run publish, because :meth:`Publisher.commit` refuses to
+    start once a signal was seen."""
+    if _SIGNALS["seen"] is None:
+        _SIGNALS["seen"] = signum
     if _SIGNALS["depth"]:
         _SIGNALS["signum"] = signum
         return
@@ -440,6 +447,7 @@ def on_signal(signum, frame) -> None:
 
 def install_signal_handlers() -> dict:
     """Handle SIGINT and SIGTERM with :func:`on_signal` (main thread); returns the old handlers."""
+    forget_signals()
     old = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(ValueError):  # not the main thread
@@ -455,6 +463,17 @@ def deferred_signals():
         yield
     finally:
         _SIGNALS["depth"] -= 1
+
+
+def forget_signals() -> None:
+    """Forget the signals of a finished run (:func:`signal_seen`, the deferred one)."""
+    _SIGNALS["seen"] = _SIGNALS["signum"] = None
+
+
+def signal_seen() -> int | None:
+    """The first SIGINT/SIGTERM :func:`on_signal` handled since :func:`install_signal_handlers`,
+    or None."""
+    return _SIGNALS["seen"]
 
 
 def take_deferred_signal() -> int | None:
@@ -544,7 +563,10 @@ class Publisher:
         (rolled back, :class:`Interrupted` raised) or, once the manifest is renamed, is left
         recorded (:func:`take_deferred_signal`) and the swap completes. With
         ``interruptible=False`` (a run that already committed another destination) it completes
-        in any case."""
+        in any case. A signal seen earlier in the run (:func:`signal_seen`), even one whose
+        :class:`Interrupted` something caught, stops an interruptible commit before it starts."""
+        if interruptible and signal_seen() is not None:
+            raise Interrupted(signal_seen())
         new = self.new
         HOOK("fsync-staged")
         for name in set_files(new):

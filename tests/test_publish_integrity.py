@@ -336,3 +336,49 @@ def test_rollback_fsyncs_the_restored_folders_before_dropping_the_journal(tmp_pa
             folder = os.path.dirname(e[-1])
             assert any(x == ("fsync-dir", folder) for x in events[i + 1:gone]), f"{e}: {folder} not fsynced"
     assert _state(dest) == "old"
+
+
+def test_a_signal_that_a_library_swallowed_still_stops_the_publication(tmp_path):
+    # The handler raises Interrupted inside whatever runs when the signal lands; a library that
+    # wraps an import in a bare except swallows it. The commit must still refuse to start.
+    import signal
+
+    dest = _setup(tmp_path)
+    old_handlers = io.install_signal_handlers()
+    try:
+        try:
+            io.on_signal(signal.SIGTERM, None)
+        except BaseException:  # noqa: BLE001 - what the library does
+            pass
+        with pytest.raises(io.Interrupted) as exc:
+            _publish(dest, NEW)
+        assert exc.value.signum == signal.SIGTERM
+    finally:
+        for sig, handler in old_handlers.items():
+            signal.signal(sig, handler)
+        io.forget_signals()
+    assert _state(dest) == "old"
+    assert not [p for p in dest.parent.iterdir() if p.name not in ("paper",)], "staging debris left"
+    assert _publish(dest, NEW) and _state(dest) == "new"  # the next run publishes
+
+
+def test_a_swallowed_signal_makes_the_command_exit_143_with_nothing_published(tmp_path, monkeypatch, capsys):
+    import signal
+
+    dest = _setup(tmp_path)
+
+    def run(args):  # a run whose signal some import swallowed, then publishes
+        try:
+            io.on_signal(signal.SIGTERM, None)
+        except BaseException:  # noqa: BLE001
+            pass
+        _publish(dest, NEW)
+        return 0
+
+    monkeypatch.setattr(cli, "_run", run)
+    status = cli.main(["reproduce", "--out", str(dest)])
+    assert status == 143
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "SIGTERM" in err[0] and "nothing was published" in err[0]
+    assert _state(dest) == "old"
+    assert io.signal_seen() is None  # forgotten for the next run in this process
