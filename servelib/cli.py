@@ -276,13 +276,13 @@ def _run(args) -> int | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    from servelib import io
+    from servelib import io  # standard library only: the handlers are in place before any heavy import
 
     debug = os.environ.get("SERVELIB_DEBUG", "") not in ("", "0")
     old_handlers = io.install_signal_handlers()
     err: BaseException | None = None
     try:
+        args = build_parser().parse_args(argv)
         status = _run(args)
     except ServelibError as exc:
         err, msg, status = exc, _one_line(exc), 2

@@ -128,3 +128,29 @@ def test_disk_errors_are_one_line_naming_path_and_cause(monkeypatch, capsys, tmp
         assert cli.main(["reproduce", "--out", "o", "--recordings", "r"]) == 2
         line = _one_error_line(type("P", (), {"stderr": capsys.readouterr().err})())
         assert line == f"servelib: error: {tmp_path / 'o' / 'results.json'}: {os.strerror(err)}"
+
+
+def test_the_signal_handlers_are_installed_before_servelib_imports_numpy():
+    # A signal while an extension module loads must find servelib's handler, not Python's default:
+    # the handler is in place before the command parses its arguments or imports anything heavy.
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, signal, sys\n"
+            "import servelib.cli as cli\n"
+            "seen = {}\n"
+            "real = cli.build_parser\n"
+            "def spy():\n"
+            "    seen['numpy'] = 'numpy' in sys.modules\n"
+            "    seen['handler'] = signal.getsignal(signal.SIGTERM).__name__\n"
+            "    return real()\n"
+            "cli.build_parser = spy\n"
+            "try:\n"
+            "    cli.main(['check', '--help'])\n"
+            "except SystemExit:\n"
+            "    pass\n"
+            "print(json.dumps(seen))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"numpy": False, "handler": "on_signal"}
