@@ -174,7 +174,8 @@ def _sensitivity(args) -> None:
     laws = ("paper", "min_jerk") if args.law == "all" else (args.law,)
     n = sa.study_settings()["default_n"] if args.n is None else args.n
     sa.check_n(args.method, n)
-    sa.load_distributions(args.mode, args.inputs)
+    dists = sa.load_distributions(args.mode, args.inputs)
+    sa.check_memory(args.method, n, args.mode, laws, len(dists))
     client, cluster = sa.connect(args.scheduler, args.workers)
     try:
         res = sa.study(args.method, n, args.mode, laws, cache=args.cache or sa.default_cache(), client=client,

@@ -19,8 +19,10 @@ as one set through :class:`servelib.io.Publisher` (manifest stamped with the cod
 Determinism: the sampling is seeded (``study.seed``), chunks are fixed slices of the sample matrix and
 each chunk's evaluation is deterministic (the IK fallback seeds its multistart from ``data/ik.toml``),
 so a Dask run equals the serial run bit for bit. Each chunk's table is cached under a hash of the
-code, the data, the mode, the law and the chunk's inputs, so an interrupted study resumes where it
-stopped.
+code, the data, the mode, the law and the chunk's inputs, with the SHA-256 of its bytes beside it
+(a chunk whose bytes do not match is computed again), so an interrupted study resumes where it
+stopped. The study's size is checked against the memory available before anything is sampled
+(:func:`check_memory`).
 """
 
 from __future__ import annotations
@@ -45,6 +47,12 @@ DISTRIBUTIONS = {"uniform": 2, "normal": 2, "truncnormal": 4}
 SECTIONS = ("Sec. 3", "Sec. 4", "Sec. 5")
 #: Seconds to wait for a scheduler given by address before calling it unreachable.
 CONNECT_TIMEOUT = 3
+#: Copies of a sample's rows the study may hold at once: the chunk tables and their concatenation,
+#: and the column SALib's analysis converts to float (measured peak: about twice the tables).
+MEMORY_HEADROOM = 2.0
+#: Bytes per sample and law that no measured study comes near (:func:`bytes_per_sample`: about
+#: 1.3 kB per law on the three serves): a study that fits at this size is not measured.
+SAMPLE_BYTES_CEILING = 65536
 #: Statuses of servelib.ledger that count as "the claim holds".
 HOLDS = ("reproduced", "holds by construction")
 
@@ -144,6 +152,57 @@ def check_n(method: str, n: int) -> int:
         raise InputError(f"--n must be a power of two for Saltelli's Sobol' sampling, got {n} "
                          f"(nearest: {2 ** round(math.log2(n))})")
     return int(n)
+
+
+def sample_count(method: str, n: int, d: int) -> int:
+    """Rows of the design for base size ``n`` and ``d`` inputs: Saltelli's ``n (d + 2)`` (first and
+    total indices, no second order) or Morris's ``n (d + 1)`` (``n`` trajectories)."""
+    return n * (d + 2) if method == "sobol" else n * (d + 1)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (``MemAvailable`` of ``/proc/meminfo``, else
+    free physical pages), or None where neither can be read."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def bytes_per_sample(mode: str, laws, d: int) -> int:
+    """Memory one sample of the study holds until it is written: its unit row and input row (``U``:
+    ``d`` floats, ``X``: one per input of :data:`servelib.batch.INPUTS`) and, per law, its row of the samples table (measured on a one-sample chunk of
+    the nominal inputs, :func:`evaluate_chunk`), times :data:`MEMORY_HEADROOM`."""
+    X = {k: np.array([float(v)]) for k, v in batch.nominal_inputs().items()}
+    row = sum(evaluate_chunk(mode, law, X).nbytes for law in laws)
+    return int(MEMORY_HEADROOM * ((d + len(batch.INPUTS)) * 8 + row))
+
+
+def check_memory(method: str, n: int, mode: str, laws, d: int, available: int | None = None) -> int:
+    """``n`` if the study of base size ``n`` fits in ``available`` bytes (default
+    :func:`available_memory`), else :class:`InputError` naming the memory it needs, the memory there
+    is and the largest ``n`` that fits (a power of two for Sobol')."""
+    available = available_memory() if available is None else available
+    if available is None or sample_count(method, n, d) * SAMPLE_BYTES_CEILING * len(laws) <= available:
+        return n  # fits even at the ceiling: no need to measure a sample
+    per = bytes_per_sample(mode, laws, d)
+    need = sample_count(method, n, d) * per
+    if need <= available:
+        return n
+    fits = available // (per * sample_count(method, 1, d))
+    if method == "sobol":
+        fits = 2 ** int(math.floor(math.log2(fits))) if fits >= 1 else 0
+    advice = (f"the largest --n that fits is {fits}" if fits >= 2 else
+              "no study of this size fits: free memory or run it on a larger machine (--scheduler)")
+    raise InputError(f"--n {n} needs about {need / 1e9:.2f} GB for its {sample_count(method, n, d):,} samples "
+                     f"({per:,} bytes each), more than the {available / 1e9:.2f} GB of memory available: {advice}")
 
 
 def sample_unit(method: str, prob: dict, n: int, seed: int, levels: int = 4) -> np.ndarray:
@@ -273,7 +332,9 @@ def _cached_chunk(mode, law, X, cache):
     key = chunk_key(mode, law, X)
     f = Path(cache) / f"{key}.parquet" if cache else None
     if f is not None and f.exists():
-        return key, f.read_bytes(), False
+        data = _verified(f)
+        if data is not None:
+            return key, data, False
     buf = _io.BytesIO()
     pq.write_table(evaluate_chunk(mode, law, X), buf)
     return key, buf.getvalue(), True
@@ -293,12 +354,26 @@ class RunStats:
     cached: int = 0
 
 
+def _verified(f: Path) -> bytes | None:
+    """The bytes of the cached chunk ``f`` if their SHA-256 equals the one stored beside it
+    (``f.sha256``), else None (the chunk is computed again and the cache entry replaced)."""
+    try:
+        data = f.read_bytes()
+        stored = f.with_suffix(".sha256").read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+    return data if hashlib.sha256(data).hexdigest() == stored else None
+
+
 def _store(cache, key, data):
+    """Cache a chunk's Parquet bytes with their digest (the digest written last: a chunk whose digest
+    is missing or differs is never read)."""
     from servelib.io import atomic_write_bytes
 
     if cache:
         Path(cache).mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(Path(cache) / f"{key}.parquet", data)
+        atomic_write_bytes(Path(cache) / f"{key}.sha256", (hashlib.sha256(data).hexdigest() + "\n").encode("ascii"))
 
 
 def connect(scheduler: str | None, workers: int | None):

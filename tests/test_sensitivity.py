@@ -11,6 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from servelib import io, provenance, sensitivity as sa
+from servelib.errors import InputError
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -135,3 +136,59 @@ def test_committed_study_is_current():
     assert m["set"]["provenance"]["data"]["sha256"] == provenance.data_identity()["sha256"]
     t = pq.read_table(ROOT / "paper" / "robustness" / "samples.parquet")
     assert t.num_rows > 0
+
+
+def test_a_study_larger_than_memory_is_refused_with_an_n_that_fits(monkeypatch):
+    # The refusal names the memory needed and the largest power of two that fits; that n passes the
+    # same check, and twice it does not.
+    import re
+
+    laws = ("paper", "min_jerk")
+    d = len(sa.load_distributions("physics"))
+    per = sa.bytes_per_sample("physics", laws, d)
+    rows = sa.sample_count("sobol", 1, d)
+    assert rows == d + 2  # Saltelli without second order: n (d + 2)
+    available = 5000 * rows * per  # room for n = 5000, so 4096 is the largest power of two
+    with pytest.raises(InputError) as exc:
+        sa.check_memory("sobol", 2**14, "physics", laws, d, available=available)
+    msg = str(exc.value)
+    assert "--n 16384" in msg and "GB" in msg
+    fits = int(re.search(r"largest --n that fits is (\d+)", msg).group(1))
+    assert fits == 4096
+    assert sa.check_memory("sobol", fits, "physics", laws, d, available=available) == fits
+    with pytest.raises(InputError):
+        sa.check_memory("sobol", 2 * fits, "physics", laws, d, available=available)
+
+
+def test_the_command_refuses_a_study_larger_than_memory_before_writing(tmp_path, monkeypatch, capsys):
+    from servelib import cli
+
+    monkeypatch.setattr(sa, "available_memory", lambda: 10_000_000)
+    out = tmp_path / "out"
+    status = cli.main(["sensitivity", "--n", str(2**16), "--mode", "paper", "--out", str(out),
+                       "--cache", str(tmp_path / "c")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1 and "memory available" in err[0] and "--n" in err[0], err
+    assert not out.exists() and not (tmp_path / "c").exists()
+
+
+def test_a_corrupted_cached_chunk_is_computed_again(tmp_path):
+    # A same-size corruption of a cached chunk is found by its digest; the chunk is recomputed and
+    # the result equals the uncorrupted run.
+    X = sa.to_inputs(sa.sample_unit("sobol", sa.problem(sa.load_distributions("paper")), 2, 0),
+                     sa.load_distributions("paper"), "paper")
+    X = {k: v[:5] for k, v in X.items()}
+    cache = tmp_path / "c"
+    first = sa.run_chunks("paper", "paper", X, chunk=5, cache=cache)
+    (f,) = cache.glob("*.parquet")
+    data = bytearray(f.read_bytes())
+    i = len(data) // 2
+    data[i] ^= 0xFF
+    f.write_bytes(bytes(data))
+    st = sa.RunStats()
+    again = sa.run_chunks("paper", "paper", X, chunk=5, cache=cache, stats=st)
+    assert (st.computed, st.cached) == (1, 0)
+    assert again.equals(first)
+    st = sa.RunStats()
+    sa.run_chunks("paper", "paper", X, chunk=5, cache=cache, stats=st)
+    assert (st.computed, st.cached) == (0, 1)  # the replaced entry is read back
