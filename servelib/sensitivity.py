@@ -315,13 +315,21 @@ def _evaluate_chunk(pa, mode: str, law: str, X: dict):
 
 
 def chunk_key(mode: str, law: str, X: dict) -> str:
-    """Content hash of a chunk: code and data digests, mode, law and the chunk's input bytes."""
-    from servelib.provenance import code_digest, data_identity
+    """Content hash of a chunk over everything its table depends on: the code and data digests, the
+    versions of the numerical packages (:func:`servelib.provenance.package_versions`), the mode, the
+    law and every input of the chunk (name, shape and bytes). ``X`` must hold exactly the inputs of
+    :data:`servelib.batch.INPUTS`."""
+    from servelib.provenance import code_digest, data_identity, json_key, package_versions
 
-    h = hashlib.sha256(f"{code_digest()}\n{data_identity()['sha256']}\n{mode}\n{law}\n".encode())
-    for k in batch.INPUTS:
-        h.update(k.encode())
-        h.update(np.ascontiguousarray(X[k], dtype="<f8").tobytes())
+    if set(X) != set(batch.INPUTS):
+        extra, missing = sorted(set(X) - set(batch.INPUTS)), sorted(set(batch.INPUTS) - set(X))
+        raise InputError(f"a chunk's inputs must be exactly {batch.INPUTS}: unknown {extra}, missing {missing}")
+    h = hashlib.sha256(f"{code_digest()}\n{data_identity()['sha256']}\n{json_key(package_versions())}\n"
+                       f"{mode}\n{law}\n".encode())
+    for k in sorted(X):
+        v = np.ascontiguousarray(X[k], dtype="<f8")
+        h.update(f"{k}{v.shape}".encode())
+        h.update(v.tobytes())
     return h.hexdigest()
 
 

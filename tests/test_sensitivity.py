@@ -192,3 +192,39 @@ def test_a_corrupted_cached_chunk_is_computed_again(tmp_path):
     st = sa.RunStats()
     sa.run_chunks("paper", "paper", X, chunk=5, cache=cache, stats=st)
     assert (st.computed, st.cached) == (0, 1)  # the replaced entry is read back
+
+
+def test_the_chunk_key_changes_with_every_input_of_the_record(tmp_path, monkeypatch):
+    # Each thing a chunk's table depends on, changed in turn, gives another cache key: every input
+    # (one sample's value), the mode, the law, the data, the code and a package version.
+    import shutil
+
+    from servelib import batch
+
+    X = {k: np.full(3, float(v)) for k, v in batch.nominal_inputs().items()}
+    base = sa.chunk_key("paper", "paper", X)
+    keys = {base}
+    for k in batch.INPUTS:
+        Y = {n: v.copy() for n, v in X.items()}
+        Y[k][1] = np.nextafter(Y[k][1], np.inf)  # the smallest change of one sample's value
+        keys.add(sa.chunk_key("paper", "paper", Y))
+    keys.add(sa.chunk_key("physics", "paper", X))
+    keys.add(sa.chunk_key("paper", "min_jerk", X))
+    keys.add(sa.chunk_key("paper", "paper", {n: v[:2] for n, v in X.items()}))
+    assert len(keys) == 1 + len(batch.INPUTS) + 3
+    with pytest.raises(InputError, match="unknown"):
+        sa.chunk_key("paper", "paper", {**X, "extra": X["e_A"]})
+    data = tmp_path / "data"
+    shutil.copytree(ROOT / "data", data)
+    f = data / "ball.toml"
+    f.write_text(f.read_text() + "\n# edited\n")
+    monkeypatch.setenv("SERVELIB_DATA", str(data))
+    assert sa.chunk_key("paper", "paper", X) not in keys
+    monkeypatch.delenv("SERVELIB_DATA")
+    assert sa.chunk_key("paper", "paper", X) == base
+    monkeypatch.setattr(provenance, "code_digest", lambda: "another code")
+    assert sa.chunk_key("paper", "paper", X) not in keys
+    monkeypatch.undo()
+    real = provenance.package_versions
+    monkeypatch.setattr(provenance, "package_versions", lambda *a: {**real(*a), "numpy": "0.0"})
+    assert sa.chunk_key("paper", "paper", X) not in keys
