@@ -28,6 +28,12 @@ import numpy as np
 from servelib.errors import DataFileError
 
 ORIGINS = ("paper", "literature", "assumption")
+#: The repository's data folder: the keys its files hold are the keys a data folder may hold
+#: (:func:`check_keys`).
+REPOSITORY_DATA = Path(__file__).resolve().parent.parent / "data"
+#: Tables whose keys the code enumerates (a convention, a set of candidate limits, an uncertain
+#: input): a data folder may add keys below them.
+OPEN_PREFIXES = {"kinematics": ("convention.",), "ik": ("limits.",), "uncertainty": ("inputs.",)}
 #: Optional descriptors of a measured value (``data/literature.toml``): the instant it was taken at
 #: (:data:`EVENTS`), the group of subjects (:data:`GROUPS`), the frame and the sign convention.
 DESCRIPTORS = ("event", "group", "frame", "sign")
@@ -245,7 +251,26 @@ def read_data_file(path: str | os.PathLike, tables: tuple[str, ...] | None = Non
 
 @lru_cache(maxsize=None)
 def _load_cached(path: str, mtime_ns: int, size: int, name: str) -> DataFile:
-    return read_data_file(path, TABLES.get(name))
+    d = read_data_file(path, TABLES.get(name))
+    reference = REPOSITORY_DATA / f"{name}.toml"
+    # a chain file's keys are its joints and bodies: the chain reader checks them (numbering, axes)
+    if not name.startswith("chains/") and Path(path).resolve() != reference.resolve() and reference.is_file():
+        check_keys(d, read_data_file(reference).entries, OPEN_PREFIXES.get(name, ()))
+    return d
+
+
+def check_keys(d: DataFile, known, open_prefixes: tuple[str, ...] = ()) -> None:
+    """:class:`DataFileError` naming the first key of ``d`` that is not in ``known`` (the keys of
+    the repository's file of the same name) nor below one of ``open_prefixes`` (tables whose keys
+    the code enumerates, so a user may add to them), with the closest known key."""
+    for key in d.entries:
+        if key in known or key.startswith(open_prefixes):
+            continue
+        close = difflib.get_close_matches(key, list(known), n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        raise DataFileError(f"{d.path.name}: unknown key '{key}'{hint}: no code reads it; the keys of "
+                            f"{d.path.name} are those of the repository's data/{d.path.name}"
+                            + (f" and any below {', '.join(open_prefixes)}" if open_prefixes else ""))
 
 
 def load(name: str) -> DataFile:

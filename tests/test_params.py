@@ -1,5 +1,7 @@
 """The data loader rejects malformed files with errors that name the file and the key."""
 
+from pathlib import Path
+
 import pytest
 
 from servelib.errors import DataFileError
@@ -157,3 +159,33 @@ def test_every_parameter_file_declares_exactly_its_tables():
     for p in files:
         assert set(tomllib.loads(p.read_text())) <= set(TABLES[p.stem]), p.name
         load(p.stem)
+
+
+def test_a_data_folder_with_a_key_no_code_reads_is_refused_naming_it(tmp_path, monkeypatch):
+    # A misspelled optional key would be silently never read; a key added below a table the code
+    # enumerates (a new uncertain input's neighbour table, a convention) is allowed.
+    import shutil
+
+    from servelib.errors import DataFileError
+    from servelib.params import load
+
+    root = Path(__file__).resolve().parent.parent
+    data = tmp_path / "data"
+    shutil.copytree(root / "data", data)
+    monkeypatch.setenv("SERVELIB_DATA", str(data))
+    f = data / "ball.toml"
+    text = f.read_text()
+    assert load("ball").number("ball.mass", "kg") > 0  # the copy itself is accepted
+    f.write_text(text.replace("[ball]\n", '[ball]\nmas = { value = 0.058, unit = "kg", origin = "assumption", '
+                                          'source = "a typo" }\n', 1))
+    with pytest.raises(DataFileError) as exc:
+        load("ball")
+    assert "ball.toml" in str(exc.value) and "'ball.mas'" in str(exc.value) and "did you mean 'ball.mass'" in str(exc.value)
+    f.write_text(text)
+    k = data / "kinematics.toml"
+    src = k.read_text()
+    i = src.index("[convention.")
+    j = src.index("\n[", i + 1)
+    block = src[i:j].replace("[convention.", "[convention.my_copy_of_", 1)
+    k.write_text(src + "\n" + block + "\n")
+    assert any(key.startswith("convention.my_copy_of_") for key in load("kinematics").entries)
