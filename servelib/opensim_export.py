@@ -251,9 +251,11 @@ def coordinate_names(model: ChainModel | None = None) -> list:
 
 def export_result(folder, r) -> dict:
     """Write ``.osim``, ``.mot`` and ``.sto`` for one :class:`servelib.pipeline.ServeResult` into
-    ``folder`` (created if missing; files written atomically). Returns ``{"model", "motion",
-    "forces"}`` paths."""
+    ``folder`` (created if missing) as one set (:class:`servelib.io.Publisher`: the three files are
+    staged and swapped in together with their manifest, so a failure or a signal leaves the folder's
+    previous export whole). Returns ``{"model", "motion", "forces"}`` paths."""
     from servelib import ik
+    from servelib.io import Publisher
 
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
@@ -261,12 +263,16 @@ def export_result(folder, r) -> dict:
     lim = ik.IKParams.from_data(r.model.convention)
     stem = f"serve_{r.serve}_{r.mode}"
     names = coordinate_names(r.model)
-    paths = {"model": folder / f"{stem}.osim", "motion": folder / f"{stem}.mot", "forces": folder / f"{stem}.sto"}
-    atomic_write_text(paths["model"], chain_to_osim(r.model, r.body, lim.lower, lim.upper, r.q[0], name=stem))
-    atomic_write_text(paths["motion"], storage_text(f"{stem}_motion", r.t, names, np.rad2deg(r.q), True))
-    atomic_write_text(paths["forces"], storage_text(f"{stem}_forces", r.t, [n + "_moment" for n in names],
-                                                    r.torques.tau, False))
-    return paths
+    files = {"model": f"{stem}.osim", "motion": f"{stem}.mot", "forces": f"{stem}.sto"}
+    with Publisher(folder, "DIR").open() as pub:
+        atomic_write_text(pub.new / files["model"], chain_to_osim(r.model, r.body, lim.lower, lim.upper, r.q[0],
+                                                                  name=stem))
+        atomic_write_text(pub.new / files["motion"], storage_text(f"{stem}_motion", r.t, names, np.rad2deg(r.q), True))
+        atomic_write_text(pub.new / files["forces"], storage_text(f"{stem}_forces", r.t,
+                                                                  [n + "_moment" for n in names], r.torques.tau, False))
+        pub.commit({"made_by": f"servelib export opensim {folder} --serve {r.serve} --mode {r.mode}",
+                    "mode": r.mode, "kind": "opensim export"})
+    return {k: folder / f for k, f in files.items()}
 
 
 def export_serve(folder, serve: str, mode: str = "paper") -> dict:

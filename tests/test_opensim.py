@@ -103,8 +103,13 @@ def test_cli_export_opensim(tmp_path):
     p = subprocess.run([sys.executable, "-m", "servelib.cli", "export", "opensim", str(out), "--serve", "flat",
                         "--mode", "physics"], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
-    assert sorted(x.name for x in out.iterdir()) == ["serve_flat_physics.mot", "serve_flat_physics.osim",
-                                                     "serve_flat_physics.sto"]
+    assert sorted(x.name for x in out.iterdir()) == ["MANIFEST.json", "serve_flat_physics.mot",
+                                                     "serve_flat_physics.osim", "serve_flat_physics.sto"]
+    from servelib import io
+
+    st = io.verify_set(out)  # one published set: every file's digest matches its manifest
+    assert st.complete and sorted(st.manifest["files"]) == ["serve_flat_physics.mot", "serve_flat_physics.osim",
+                                                            "serve_flat_physics.sto"]
     model = osim.Model(str(out / "serve_flat_physics.osim"))
     model.initSystem()
     blocker = tmp_path / "file.txt"
@@ -153,3 +158,29 @@ def test_arm14_model_loads_and_its_inverse_dynamics_equals_servelib(tmp_path):
     st = kinematics.forward_kinematics(model, q)
     np.testing.assert_allclose(engines.opensim_marker(chain, "elbow", q), st.o_body[:, 3], rtol=0, atol=1e-12)
     np.testing.assert_allclose(engines.opensim_marker(chain, "racket_head", q), st.r_head_W, rtol=0, atol=1e-12)
+
+
+def test_an_export_that_fails_midway_leaves_the_previous_export_whole(exported, tmp_path, monkeypatch):
+    # The three files are one set: a failure while the third is written leaves the folder's previous
+    # export (and a file of the user's) as they were, and no staging debris.
+    from servelib import io
+
+    r = next(iter(exported.values()))[0]
+    folder = tmp_path / "osim"
+    paths = opensim_export.export_result(folder, r)
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    (folder / "notes.txt").write_text("mine\n")
+    assert io.verify_set(folder).complete
+    real = opensim_export.storage_text
+
+    def failing(name, *a, **k):
+        if name.endswith("_forces"):
+            raise OSError(28, "No space left on device", str(paths["forces"]))
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(opensim_export, "storage_text", failing)
+    with pytest.raises(OSError):
+        opensim_export.export_result(folder, r)
+    assert {p.name: p.read_bytes() for p in folder.iterdir() if p.name != "notes.txt"} == before
+    assert (folder / "notes.txt").read_text() == "mine\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["osim"], "staging debris left beside the folder"
