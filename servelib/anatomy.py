@@ -66,7 +66,7 @@ import numpy as np
 
 from servelib.dynamics import BodyParams
 from servelib.errors import DataFileError, InputError, as_finite_array
-from servelib.kinematics import _COORD_AXES, DEFAULT_CHAIN, ChainModel, forward_kinematics, load_chain
+from servelib.kinematics import _COORD_AXES, ChainModel, forward_kinematics, load_chain
 
 #: paper12's interfaces (:func:`interfaces`): name -> (proximal body or None for the ground, distal
 #: body, paper joints there)
@@ -192,7 +192,7 @@ def interface_wrenches(model: ChainModel, body: BodyParams, q, qd, qdd, a_root=N
         moment[name] = M0 - _cross(c, F)
         Rp[name] = (np.broadcast_to(np.eye(3), (n, 3, 3)) if prox is None
                     else st.R_body[:, bodies.index(prox)])
-    if model.name == DEFAULT_CHAIN:
+    if paper_axes(model):
         R_hum = st.R_joint[:, 5]
     else:
         R_hum = st.R_body[:, bodies.index("upper_arm")] if "upper_arm" in bodies else None
@@ -273,7 +273,7 @@ def anatomical_moments(model: ChainModel, body: BodyParams, q, qd, qdd, a_root=N
     ``[anatomy]`` table (:func:`net_joint_moments`). ``a_root``: the hip's prescribed acceleration
     (m/s^2, :func:`interface_wrenches`)."""
     W = interface_wrenches(model, body, q, qd, qdd, a_root)
-    if model.name != DEFAULT_CHAIN:
+    if not paper_axes(model):
         return _table_moments(model, body, W)
     st = forward_kinematics(model, np.atleast_2d(q))
     Msh = W.moment["shoulder"]
@@ -286,6 +286,12 @@ def anatomical_moments(model: ChainModel, body: BodyParams, q, qd, qdd, a_root=N
     return AnatomicalMoments(ir, thorax[:, 1], thorax, Mw[:, 1], Mw[:, 2], Mw[:, 0], elbow)
 
 
+
+
+def paper_axes(model: ChainModel) -> bool:
+    """Whether ``model``'s anatomical axes are the paper's, as the module docstring states them: a
+    chain with the paper's joints (``chain.inputs = "paper"``) and no ``[anatomy]`` table of its own."""
+    return model.inputs == "paper" and not model.anatomy
 
 
 def _table_moments(model: ChainModel, body: BodyParams, W: InterfaceWrenches) -> AnatomicalMoments:

@@ -223,8 +223,6 @@ def recording_data(r, swing=None, *, kind: str | None = None) -> "recording.Serv
     :class:`servelib.laws.compare.LawComparison`: ``t, q, torques, chain, v_head``), then without the
     replay and the moments. ``kind``: the serve type, when the recording names the serve otherwise
     (a design)."""
-    from servelib.kinematics import DEFAULT_CHAIN
-
     f, g = r.launch.flight, (r.replay if swing is None else None)
     s = r if swing is None else swing
     ghost = {} if g is None else {"ghost_t": g.t, "ghost_q": g.q, "ghost_chain": forward_kinematics(r.model, g.q),
@@ -233,7 +231,7 @@ def recording_data(r, swing=None, *, kind: str | None = None) -> "recording.Serv
         t=s.t, q=s.q, tau=s.torques.tau, tau_in=s.torques.tau_in, tau_g=s.torques.tau_g, chain=s.chain,
         racket_velocity=s.v_head, ball_t=f.t, ball_r=f.r, server_position=r.model.server_position_C,
         ball_v=f.v, ball_radius=f.ball_radius, bounce_time=f.bounce_time, bounce_point=f.bounce_point,
-        model=None if r.model.name == DEFAULT_CHAIN else r.model, kind=kind,
+        model=None if r.model.presentation.paper else r.model, kind=kind,
         moments=anatomical_series(r) if swing is None else None, **ghost)
 
 

@@ -39,7 +39,7 @@ import numpy as np
 
 from servelib.dynamics import SEXES, BodyParams, trunk_segment
 from servelib.errors import InputError, check_range
-from servelib.kinematics import CHAIN_ORDER, DEFAULT_CHAIN, ChainModel, Joint, load_chain
+from servelib.kinematics import CHAIN_ORDER, ChainModel, Joint, load_chain
 from servelib.params import load
 
 HANDS = ("right", "left")
@@ -123,9 +123,7 @@ def length_factors(player: Player, model: ChainModel | None = None) -> dict:
 
 def length_joints(model: ChainModel) -> dict:
     """``{joint number: length name}``: the length each joint's offset ``p0`` is (the chain file's
-    ``joint.<n>.offset``; :data:`LENGTH_JOINT` on ``paper12``)."""
-    if model.name == DEFAULT_CHAIN:
-        return dict(LENGTH_JOINT)
+    ``joint.<n>.offset``; :data:`LENGTH_JOINT` on the paper's chain)."""
     spec = load_chain(model.name)
     return {int(k.split(".")[1]): spec.entries[k].value[0] for k in spec.keys("joint.") if k.endswith(".offset")}
 
@@ -231,7 +229,7 @@ def mirror_chain(model: ChainModel) -> ChainModel:
     to ``a``, the sign moved onto the angle)."""
     S = MIRROR
     signs = mirror_signs(model)
-    if model.name == DEFAULT_CHAIN:
+    if model.inputs == "paper":   # the paper's joints (chain.inputs): the signs of MIRROR_SIGNS
         expected = {n: MIRROR_SIGNS[n - 1] for n in CHAIN_ORDER}
         if {j.number: signs[j.number - 1] for j in model.joints} != expected:
             raise InputError("mirror_chain supports chains whose joint axes are local coordinate axes "

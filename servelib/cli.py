@@ -78,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--serve", choices=SERVES, default=None,
                    help="put the hip where this serve's impact-posture IK puts it (default: the standing hip height)")
     m.add_argument("--mode", choices=MODES, default=None, help="the serve's mode (with --serve; default: paper)")
-    m.add_argument("--chain", default=None, help="chain of data/chains/ to export (default: paper12)")
+    m.add_argument("--chain", default=None, help="chain of data/chains/ to export (default: data/kinematics.toml default.chain)")
     e = sub.add_parser("export", help="export one serve for another tool")
     e.add_argument("tool", choices=("opensim",), help="opensim: .osim model, .mot motion, .sto generalized forces")
     e.add_argument("dir", metavar="DIR", type=_folder, help="output folder")
@@ -125,7 +125,7 @@ def _serve_parser(sub) -> None:
     v.add_argument("--mass", type=float, help="player body mass (kg)")
     v.add_argument("--sex", help="male or female (de Leva 1996 table)")
     v.add_argument("--hand", help="right or left")
-    v.add_argument("--chain", help="chain model of data/chains/ (paper12, arm14; default paper12)")
+    v.add_argument("--chain", help="chain model of data/chains/ (default: data/kinematics.toml default.chain)")
     v.add_argument("--law", help="trajectory law (paper)")
     v.add_argument("--T", dest="T", type=float, help="swing duration (s; default: the law's choice)")
     v.add_argument("--name", help="label of the design (file-name characters)")

@@ -186,7 +186,7 @@ class BodyParams:
         L = model.lengths
         anatomical = tuple(model.bodies) == ANATOMICAL_BODIES
         if tuple(model.bodies) != BODIES and not anatomical:
-            raise InputError(f"model.bodies must be {BODIES} (paper12) or {ANATOMICAL_BODIES} (arm14), "
+            raise InputError(f"model.bodies must be {BODIES} (the paper's) or {ANATOMICAL_BODIES} (anatomical), "
                              f"got {tuple(model.bodies)}")
         if sex not in SEXES:
             raise InputError(f"sex must be one of {SEXES}, got {sex!r}")

@@ -58,7 +58,7 @@ from scipy.optimize import minimize
 
 from servelib.errors import InputError, SolverError, as_finite_array, check_range
 from servelib.impact import ImpactParams, RacketAtImpact, racket_from_ball
-from servelib.kinematics import (DEFAULT_CHAIN, N_JOINTS, ChainModel, check_q, forward_kinematics, head_jacobian,
+from servelib.kinematics import (N_JOINTS, ChainModel, check_q, forward_kinematics, head_jacobian,
                                  load_chain, perp_basis, to_body)
 from servelib.params import load
 
@@ -286,13 +286,13 @@ def _numerical_settings(d) -> dict:
 def chain_inputs(model: ChainModel) -> str:
     """Where ``model``'s per-joint inputs live: ``"paper"`` (``data/ik.toml``, ``data/trajectory.toml``,
     ``data/laws.toml``, in the paper's theta order) or ``"chain"`` (its own ``data/chains/<name>.toml``)."""
-    return load_chain(model.name).string("chain.inputs", ("paper", "chain"))
+    return model.inputs
 
 
 def joint_names(model: ChainModel) -> tuple:
-    """Names of the joints in ``q`` order for reports: :data:`JOINT_NAMES` on the paper's chain,
-    the chain's labels otherwise."""
-    return JOINT_NAMES if model.name == DEFAULT_CHAIN else model.labels
+    """Names of the joints in ``q`` order for reports: :data:`JOINT_NAMES` on a chain shown with the
+    paper's names (``presentation.figures``), the chain's labels otherwise."""
+    return JOINT_NAMES if model.presentation.paper else model.labels
 
 
 @dataclass(frozen=True)

@@ -67,8 +67,46 @@ BODIES = ("torso", "clavicle", "arm", "hand", "racket")
 CHAIN_ORDER = (3, 2, 1, 5, 4, 6, 7, 8, 10, 9, 11, 12)
 BODY_FRAME_JOINT = {"torso": 1, "clavicle": 4, "arm": 8, "hand": 9, "racket": 12}
 POINTS = ("hip", "sternum", "shoulder", "wrist", "grip")
-#: The chain ``servelib reproduce`` runs (the paper's).
-DEFAULT_CHAIN = "paper12"
+#: The values of the ``[presentation]`` keys of a chain file (:class:`Presentation`).
+SYMBOLS = ("theta", "q")
+EXPORT_NAMES = ("paper", "chain")
+FIGURE_SETS = ("paper", "chain")
+INPUTS = ("paper", "chain")
+
+
+def default_chain() -> str:
+    """The chain ``servelib reproduce`` runs and every chain argument defaults to
+    (``data/kinematics.toml`` ``default.chain``, one of :func:`chain_names`)."""
+    return load("kinematics").string("default.chain", chain_names())
+
+
+@dataclass(frozen=True)
+class Presentation:
+    """How the artifacts show a chain (its file's ``[presentation]`` table).
+
+    Attributes
+    ----------
+    symbol : str
+        Joint symbol in figure text and recordings: ``"theta"`` (``theta_i``, ``θi``) or ``"q"``
+        (``q_i``).
+    export : str
+        Names in the exported files (URDF, MJCF, OpenSim) and their joint mappings: ``"paper"``
+        (joints ``theta_<n>``, mapping entries by the paper's index ``paper_joint``, the header of
+        the paper's chain) or ``"chain"`` (joints ``joint_<n>``, entries by joint number and label).
+    figures : str
+        The figure set: ``"paper"`` (Figure 1 at the caption's angles, Angle7To10, torque7..10,
+        Table 1, the paper's joint names in reports and the paper's recording tabs) or ``"chain"``
+        (jointAngles, jointTorques and tabs grouped by the chain's bodies).
+    """
+
+    symbol: str = "q"
+    export: str = "chain"
+    figures: str = "chain"
+
+    @property
+    def paper(self) -> bool:
+        """Whether the chain is shown with the paper's figures, tables and names."""
+        return self.figures == "paper"
 
 _EX, _EY, _EZ = np.eye(3)
 
@@ -168,6 +206,15 @@ class ChainModel:
     standing_hip : float or None
         The standing hip height of the chain's player, m (``r_hip_B`` may be a posture's hip, e.g.
         :func:`servelib.ik.model_at_hip`); ``None`` means ``r_hip_B[2]``.
+    inputs : str
+        Where the per-joint inputs live (``chain.inputs``): ``"paper"`` (``data/ik.toml``,
+        ``data/trajectory.toml``, ``data/laws.toml``, in the paper's theta order, with the paper's
+        joint groups and kinematic sequence) or ``"chain"`` (the chain's own file).
+    presentation : Presentation
+        How the artifacts show the chain (``[presentation]``).
+    anatomy : bool
+        Whether the chain's file has an ``[anatomy]`` table (the anatomical axes of its
+        inter-segmental moments, :mod:`servelib.anatomy`).
     """
 
     joints: tuple
@@ -177,13 +224,16 @@ class ChainModel:
     palm: np.ndarray
     thumb: np.ndarray
     convention: str
-    name: str = DEFAULT_CHAIN
+    name: str = ""
     bodies: tuple = BODIES
     points: tuple = POINTS
     chain_order: tuple = CHAIN_ORDER
     body_frame_joint: dict = dataclasses.field(default_factory=lambda: dict(BODY_FRAME_JOINT))
     head_length: str = "racket"
     standing_hip: float | None = None
+    inputs: str = "paper"
+    presentation: Presentation = Presentation()
+    anatomy: bool = False
 
     @property
     def n_joints(self) -> int:
@@ -219,13 +269,13 @@ class ChainModel:
     @classmethod
     def from_data(cls, convention: str | None = None, data: DataFile | None = None,
                   chain: str | None = None) -> "ChainModel":
-        """Build the chain ``chain`` (``data/chains/<chain>.toml``, default ``paper12``).
+        """Build the chain ``chain`` (``data/chains/<chain>.toml``, default :func:`default_chain`).
 
         ``paper12`` takes its lengths, hip height and frames from ``data/kinematics.toml`` (or
         ``data``) and its axis symbols from the named convention set; a chain whose
         ``chain.lengths`` is ``"own"`` holds its lengths, hip height and axes itself.
         """
-        chain = chain or DEFAULT_CHAIN
+        chain = chain or default_chain()
         spec = load_chain(chain)
         d = data if data is not None else load("kinematics")
         fr = _ro(d.array("frames.server_position", "m", (3,), -20.0, 20.0))
@@ -274,7 +324,17 @@ class ChainModel:
         hip = src.number(hip_key, "m", 0.0, 2.5, lo_open=True)
         return cls(tuple(joints), _ro(hip * _EZ), fr, L, _ro(palm), _ro(thumb), convention,
                    name=chain, bodies=body_names, points=points, chain_order=order,
-                   body_frame_joint=frame_of, head_length=head_length, standing_hip=hip)
+                   body_frame_joint=frame_of, head_length=head_length, standing_hip=hip,
+                   inputs=spec.string("chain.inputs", INPUTS), presentation=presentation_of(spec),
+                   anatomy=bool(spec.keys("anatomy.")))
+
+
+def presentation_of(spec: DataFile) -> Presentation:
+    """The :class:`Presentation` a chain file states (``presentation.symbol``, ``.export``,
+    ``.figures``; each required)."""
+    return Presentation(symbol=spec.string("presentation.symbol", SYMBOLS),
+                        export=spec.string("presentation.export", EXPORT_NAMES),
+                        figures=spec.string("presentation.figures", FIGURE_SETS))
 
 
 def load_chain(name: str) -> DataFile:

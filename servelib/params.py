@@ -56,7 +56,17 @@ TABLES = {
     "serve": ("request", "targets", "plausibility", "limits", "squad"),
     "trajectory": ("preparation", "joints", "swing_time", "evaluation", "physiology"),
     "uncertainty": ("inputs", "study"),
+    # every chain file of data/chains/ (servelib.kinematics, ik, trajectory, laws, hipdrive, anatomy)
+    "chains": ("chain", "axes", "lengths", "joint", "limits", "ik", "grip", "preparation", "joints", "physiology",
+               "caps", "torque", "sequence", "hip_drive", "anatomy", "presentation"),
 }
+
+
+def tables_of(name: str) -> tuple[str, ...] | None:
+    """The declared top-level tables of ``data/<name>.toml`` (:data:`TABLES`; a chain file
+    ``chains/<chain>`` has those of ``"chains"``), ``None`` for an undeclared file."""
+    folder, _, _ = name.rpartition("/")
+    return TABLES.get(folder or name)
 
 
 def data_dir() -> Path:
@@ -245,7 +255,7 @@ def read_data_file(path: str | os.PathLike, tables: tuple[str, ...] | None = Non
 
 @lru_cache(maxsize=None)
 def _load_cached(path: str, mtime_ns: int, size: int, name: str) -> DataFile:
-    return read_data_file(path, TABLES.get(name))
+    return read_data_file(path, tables_of(name))
 
 
 def load(name: str) -> DataFile:

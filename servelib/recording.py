@@ -88,7 +88,7 @@ from servelib.figures.body import RacketFace
 from servelib.figures.style import MODES, SERVES
 from servelib.io import atomic_write_bytes
 from servelib.figures.body import joints_by_body
-from servelib.kinematics import BODIES, N_JOINTS, ChainModel, ChainState
+from servelib.kinematics import BODIES, N_JOINTS, ChainModel, ChainState, default_chain
 
 #: Application ids, one per kind of file: the viewer keys its stored layouts by application id, so
 #: a single-serve file never opens in the layout of the side-by-side file (or the reverse).
@@ -186,7 +186,7 @@ class ChainLayout:
     Attributes
     ----------
     name : str
-        Chain name (``paper12``, ``arm14``, ...).
+        Chain name (``data/chains/<name>.toml``).
     bodies : tuple of str
         The rigid bodies, root to tip: one capsule entity each, each under its parent.
     segment_end : dict
@@ -198,11 +198,14 @@ class ChainLayout:
     labels : tuple of str
         Anatomical name of each joint (tabs, series names).
     symbols : tuple of str
-        Short name of each joint: ``θ<j>`` (paper12), ``q<j>`` (another chain).
+        Short name of each joint: ``θ<j>`` or ``q<j>`` (the chain's ``presentation.symbol``).
     point_joints : dict
         ``{chain point: the joints located there}`` (the joint points' labels).
     groups : tuple
         ``(name, joint numbers, active joint)`` of each group of joint tabs.
+    paper : bool
+        Whether this is the paper's layout (its chain shown with the paper's figures,
+        ``presentation.figures``): the paper's names in the "how to read" panel.
     """
 
     name: str
@@ -213,6 +216,7 @@ class ChainLayout:
     symbols: tuple
     point_joints: dict
     groups: tuple
+    paper: bool = False
 
     @property
     def n_joints(self) -> int:
@@ -237,11 +241,12 @@ def chain_layout(model: ChainModel | None = None) -> ChainLayout:
 
     On another chain the joint tabs form two groups, the joints of the proximal half of the bodies
     and those of the distal half (each group named by its bodies)."""
-    if model is None or model.name == "paper12":
+    if model is None or (isinstance(model, ChainModel) and model.presentation.paper):
         others = tuple(j for j in range(1, N_JOINTS + 1) if j not in ARM_JOINTS)
-        return ChainLayout("paper12", BODIES, dict(SEGMENT_END), tuple(f"theta{j}" for j in range(1, N_JOINTS + 1)),
+        return ChainLayout(default_chain() if model is None else model.name, BODIES, dict(SEGMENT_END), tuple(f"theta{j}" for j in range(1, N_JOINTS + 1)),
                            JOINT_LABELS, tuple(f"θ{j}" for j in range(1, N_JOINTS + 1)), dict(JOINT_POINTS),
-                           (("arm joints", ARM_JOINTS, 7), ("trunk, shoulder and grip joints", others, others[0])))
+                           (("arm joints", ARM_JOINTS, 7), ("trunk, shoulder and grip joints", others, others[0])),
+                           paper=True)
     if not isinstance(model, ChainModel):
         raise InputError(f"model must be a ChainModel, got {type(model).__name__}")
     labels = model.labels
@@ -259,9 +264,10 @@ def chain_layout(model: ChainModel | None = None) -> ChainLayout:
             names = [b.replace("_", " ") for b in part]
             title = (names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]) + " joints"
             groups.append((title, joints, joints[0]))
+    symbol = "θ" if model.presentation.symbol == "theta" else "q"
     return ChainLayout(model.name, tuple(model.bodies), ends, keys, labels,
-                       tuple(f"q{j}" for j in range(1, len(labels) + 1)),
-                       {points[b]: _joint_span(by_body[b], "q") for b in model.bodies}, tuple(groups))
+                       tuple(f"{symbol}{j}" for j in range(1, len(labels) + 1)),
+                       {points[b]: _joint_span(by_body[b], symbol) for b in model.bodies}, tuple(groups))
 
 
 @dataclass(frozen=True)
@@ -831,7 +837,7 @@ def how_to_read(serves: list[str], data: dict) -> str:
         seg = float(np.median(np.diff(r))) if r.size > 1 else None
     lay = data[serves[0]].layout
     moments = list(dict.fromkeys(m for s in serves for m in (data[s].moments or {})))
-    if lay.name == "paper12":
+    if lay.paper:
         bodies = ("- The body: five capsules (torso, clavicle, arm, hand, racket; the rigid bodies of Sec. 5), each an "
                   "entity under its parent with its own transform (expand `world/<serve>/body` in the blueprint panel).")
         axes = "- `joint_axes`: the twelve joint axes as arrows (hide them with the eye icon)."

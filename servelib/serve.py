@@ -43,7 +43,7 @@ import numpy as np
 from servelib import aero, body, ik, impact, laws, pipeline, trajectory
 from servelib.court import CourtParams, describe_clearance, judge_serve
 from servelib.errors import InputError, ServelibError, SolverError, check_range
-from servelib.kinematics import DEFAULT_CHAIN, chain_names, to_body
+from servelib.kinematics import chain_names, default_chain, to_body
 from servelib.params import load, read_toml
 
 #: Chain models a request may name at import time (:func:`allowed_chains` reads ``data/chains/``).
@@ -204,7 +204,7 @@ class ServeRequest:
     contact_offset: np.ndarray | None = None
     stance: float | None = None
     player: body.Player = field(default_factory=body.Player.subject)
-    chain: str = DEFAULT_CHAIN
+    chain: str = field(default_factory=default_chain)
     law: str = "paper"
     T: float | None = None
     name: str = "serve"
@@ -292,7 +292,7 @@ class ServeRequest:
         return cls(speed=_speed(ball["speed"]), speed_given=speed_echo(ball["speed"]), spin=spin, aim=point,
                    court=court, target=target,
                    contact=con.get("point"), contact_offset=con.get("offset"),
-                   stance=d.get("stance", {}).get("offset"), player=player, chain=mod.get("chain", DEFAULT_CHAIN),
+                   stance=d.get("stance", {}).get("offset"), player=player, chain=mod.get("chain", default_chain()),
                    law=mod.get("law", "paper"), T=mod.get("T"), name=lab.get("name", "serve"),
                    kind=lab.get("kind", ""))
 
@@ -489,7 +489,7 @@ def chain_for(req: ServeRequest):
     """The player's chain (paper frame) standing on the request's court (at ``req.stance`` from
     the centre mark when given), and its side there."""
     side = frame_side(req.court, req.player)
-    model = body.player_model(req.player, chain=None if req.chain == DEFAULT_CHAIN else req.chain)
+    model = body.player_model(req.player, chain=None if req.chain == default_chain() else req.chain)
     pos = np.array(model.server_position_C, dtype=float)
     if req.stance is not None:
         pos[0] = req.stance
@@ -1402,7 +1402,7 @@ def design_figures(d: Design) -> dict:
     head = pipeline.result_snapshots(r, np.linspace(0, 1, cfg.head_path_samples)).state.r_head_W
     paths = {k: head if hand_sign(pl) > 0 else mirror_x(head)}
     tp = trajectory.TrajectoryParams.from_data()
-    model = None if r.model.name == DEFAULT_CHAIN else r.model   # the paper's chain: the paper's figures
+    model = None if r.model.presentation.paper else r.model   # the paper's figures
     figs = fig_traj.trajectory_figures({k: (r.s, r.q)}, snaps, {k: r.sweep}, {k: r.swing.T},
                                        (tp.T_min, tp.T_max), paths=paths, model=model)
     plt.close(figs.pop("TSweep"))  # the residual-flatness check of Sec. 4.3 is in results.json
@@ -1609,7 +1609,7 @@ def summary_line(d: Design) -> str:
             f"hip {r.posture.ik.hip_height:.2f} m, racket head "
             f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; ")
     said = "; " + verdict(plausibility(d))
-    if r.model.name == DEFAULT_CHAIN:
+    if r.model.presentation.paper:
         return head + f"peak |tau| theta6 {peak[5]:.1f}, theta7 {peak[6]:.1f}, theta8 {peak[7]:.1f} N m" + said
     rows = {row["quantity"]: row for row in literature_comparison(d)}
     parts = [f"{name} {rows[name + ' moment at MER']['model']:.1f}" for name in

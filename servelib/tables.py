@@ -83,10 +83,10 @@ def _check_rows(rows):
     bad = [s for s in rows if s not in TABLE1_SERVES]
     if bad:
         raise InputError(f"rows keys must be among {TABLE1_SERVES}, got {bad}")
-    chains = {s: getattr(getattr(rows[s], "model", None), "name", "paper12") for s in rows}
-    other = {s: c for s, c in chains.items() if c != "paper12"}
+    models = {s: getattr(rows[s], "model", None) for s in rows}
+    other = {s: m.name for s, m in models.items() if m is not None and not m.presentation.paper}
     if other:
-        raise InputError(f"Table 1 is the paper's table of its 12-DOF chain (paper12, theta_1..theta_12); "
+        raise InputError(f"Table 1 is the paper's table of its 12-DOF chain (theta_1..theta_12); "
                          f"rows {other} are postures of another chain")
     modes = {rows[s].mode for s in rows}
     if len(modes) != 1:

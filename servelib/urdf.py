@@ -37,7 +37,7 @@ import numpy as np
 from servelib.dynamics import BodyParams
 from servelib.errors import InputError
 from servelib.io import atomic_write_text
-from servelib.kinematics import DEFAULT_CHAIN, ChainModel
+from servelib.kinematics import ChainModel, default_chain
 
 #: URDF requires a <limit> on revolute joints; servelib imposes none (not physical, never enforced).
 _LIMIT = {"lower": -2.0 * math.pi, "upper": 2.0 * math.pi, "effort": 1.0e6, "velocity": 1.0e6}
@@ -45,13 +45,14 @@ _LIMIT = {"lower": -2.0 * math.pi, "upper": 2.0 * math.pi, "effort": 1.0e6, "vel
 
 def joint_name(number: int, model: ChainModel | None = None) -> str:
     """Exported name of joint ``number`` of ``model`` (default: the paper's chain):
-    ``theta_<number>`` on ``paper12`` (the paper's index), ``joint_<number>`` on other chains."""
-    return f"theta_{number}" if model is None or model.name == DEFAULT_CHAIN else f"joint_{number}"
+    ``theta_<number>`` (the paper's index) on a chain exported with the paper's names
+    (``presentation.export``), ``joint_<number>`` on other chains."""
+    return f"theta_{number}" if model is None or is_paper_chain(model) else f"joint_{number}"
 
 
 def is_paper_chain(model: ChainModel) -> bool:
-    """Whether ``model`` is the paper's chain ``paper12`` (whose exported files keep its names)."""
-    return model.name == DEFAULT_CHAIN
+    """Whether ``model``'s exported files keep the paper's names (its file's ``presentation.export``)."""
+    return model.presentation.export == "paper"
 
 
 def rpy_from_matrix(R) -> np.ndarray:
@@ -175,9 +176,9 @@ def placed_serve(convention: str | None = None, serve: str | None = None, mode: 
         body = BodyParams.from_data(model)
         result = None
     else:
-        if chain not in (None, DEFAULT_CHAIN):
+        if chain not in (None, default_chain()):
             raise InputError(f"chain {chain!r} cannot be combined with serve: the pipeline's serves run on "
-                             f"the chain {DEFAULT_CHAIN!r}")
+                             f"the chain {default_chain()!r}")
         if convention is not None:
             raise InputError("convention cannot be combined with serve: a serve's hip comes from the "
                              "pipeline, which uses data/kinematics.toml's default convention")

@@ -293,8 +293,9 @@ def place_labels(ax, labels, polylines, *, fontsize: float, color="0.15") -> lis
 
 
 def _joint_symbol(model: ChainModel, number: int) -> str:
-    """The joint's symbol in figure text: the paper's ``theta_i`` on ``paper12``, ``q_i`` otherwise."""
-    return rf"$\theta_{{{number}}}$" if model.name == "paper12" else rf"$q_{{{number}}}$"
+    """The joint's symbol in figure text: ``theta_i`` or ``q_i`` as the chain's file says
+    (``presentation.symbol``)."""
+    return rf"$\theta_{{{number}}}$" if model.presentation.symbol == "theta" else rf"$q_{{{number}}}$"
 
 
 def body_figure1(model: ChainModel, q_deg=None):
@@ -305,9 +306,9 @@ def body_figure1(model: ChainModel, q_deg=None):
     its axis). Returns ``(fig, ax, state)``."""
     nj = model.n_joints
     if q_deg is None:
-        if model.name != "paper12":
+        if not model.presentation.paper:
             raise InputError(f"q_deg (deg, ({nj},)) is required for the chain {model.name!r}: the "
-                             "paper's Figure-1 angles are those of paper12")
+                             "paper's Figure-1 angles are those of the paper's chain")
         q_deg = load("paper").array("figure1.q", "deg", (N_JOINTS,))
     q_deg = np.asarray(q_deg, dtype=float)
     if q_deg.shape != (nj,):
@@ -340,8 +341,8 @@ def body_figure1(model: ChainModel, q_deg=None):
     ax.view_init(elev=12, azim=-35)
     values = [f"{v:g}" for v in q_deg]
     half = (nj + 1) // 2
-    title = (r"joint angles $\theta_1 \ldots \theta_{12}$ (deg):" if model.name == "paper12"
-             else rf"joint angles $q_1 \ldots q_{{{nj}}}$ (deg):")
+    sym = r"\theta" if model.presentation.symbol == "theta" else "q"
+    title = rf"joint angles ${sym}_1 \ldots {sym}_{{{nj}}}$ (deg):"
     fig.suptitle(title + f"\n({', '.join(values[:half])},\n"
                  f"{', '.join(values[half:])})", fontsize=6.5, y=0.99, va="top")
     lines = [np.array([p[k] for k in stick_points(s)]), np.array([p["grip"], s.r_head_W]), face_outline(s, face),

@@ -101,9 +101,9 @@ def joint_torques(results: dict, s: dict, model: ChainModel):
 
 def torque_figures(results: dict, s: dict, model: ChainModel | None = None) -> dict:
     """``{label: Figure}``, drawn, not saved: torque7..torque10 (:data:`TORQUE_FIGURES`) on the
-    paper's chain (``model`` ``None`` or ``paper12``), ``jointTorques`` (:func:`joint_torques`) on
-    any other chain."""
-    if model is not None and model.name != "paper12":
+    paper's chain (``model`` ``None`` or a chain shown with the paper's figures,
+    ``presentation.figures``), ``jointTorques`` (:func:`joint_torques`) on any other chain."""
+    if model is not None and not model.presentation.paper:
         return {"jointTorques": joint_torques(results, s, model)[0]}
     nj = {r.tau.shape[-1] for r in results.values() if isinstance(r, Torques)}
     if nj - {N_JOINTS}:

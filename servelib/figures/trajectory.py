@@ -226,14 +226,14 @@ def tsweep(sweeps: dict, chosen: dict | None = None, interval: tuple | None = No
 
 def angle_figure(samples: dict, model: ChainModel | None = None) -> tuple:
     """``(label, Figure)`` of the joint angles of ``model``'s chain: the paper's ``Angle7To10``
-    (:func:`angle7to10`) for ``paper12`` (or ``model=None`` with twelve joints), ``jointAngles``
-    (:func:`joint_angles`) for any other chain."""
+    (:func:`angle7to10`) for a chain shown with the paper's figures (``presentation.figures``; or
+    ``model=None`` with twelve joints), ``jointAngles`` (:func:`joint_angles`) for any other chain."""
     if model is None:
         nj = {np.shape(q)[-1] for _, q in samples.values()}
         if nj != {N_JOINTS}:
             raise InputError(f"samples have {sorted(nj)} joints; pass the chain's model= for a chain other "
                              f"than the paper's {N_JOINTS} joints")
-    elif model.name != "paper12":
+    elif not model.presentation.paper:
         return "jointAngles", joint_angles(samples, model)[0]
     return "Angle7To10", angle7to10(samples)[0]
 

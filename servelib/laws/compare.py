@@ -28,7 +28,7 @@ import numpy as np
 
 from servelib import anatomy, dynamics
 from servelib.errors import InputError
-from servelib.kinematics import (DEFAULT_CHAIN, ChainModel, ChainState, forward_kinematics, head_jacobian, load_chain,
+from servelib.kinematics import (ChainModel, ChainState, forward_kinematics, head_jacobian, load_chain,
                                  rotational_jacobian)
 from servelib.laws.common import GROUPS, LawResult
 from servelib.params import load
@@ -249,18 +249,18 @@ def joints_at_cap(qd_impact, speed_cap, fraction: float) -> list:
 
 
 def sequence_of(model: ChainModel) -> tuple:
-    """The kinematic-sequence segments of ``model``: :data:`SEQUENCE` on the paper's chain, the chain
-    file's ``sequence.bodies`` otherwise."""
-    if model.name == DEFAULT_CHAIN:
+    """The kinematic-sequence segments of ``model``: :data:`SEQUENCE` on a chain with the paper's
+    inputs (``chain.inputs``), the chain file's ``sequence.bodies`` otherwise."""
+    if model.inputs == "paper":
         return SEQUENCE
     spec = load_chain(model.name)
     return tuple(spec.entries["sequence.bodies"].value) if "sequence.bodies" in spec else tuple(model.bodies)
 
 
 def groups_of(model: ChainModel) -> dict:
-    """Joint groups of ``model`` (:data:`servelib.laws.common.GROUPS` on the paper's chain, the chain
-    file's ``[torque.groups]`` otherwise)."""
-    if model.name == DEFAULT_CHAIN:
+    """Joint groups of ``model`` (:data:`servelib.laws.common.GROUPS` on a chain with the paper's
+    inputs, ``chain.inputs``; the chain file's ``[torque.groups]`` otherwise)."""
+    if model.inputs == "paper":
         return dict(GROUPS)
     spec = load_chain(model.name)
     return {k.split(".", 2)[2]: tuple(int(j) for j in spec.entries[k].value) for k in spec.keys("torque.groups.")}
