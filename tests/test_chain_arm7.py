@@ -195,3 +195,31 @@ def test_recording_layout_names_its_joints(arm7):
     assert lay.symbols == tuple(f"q{j}" for j in range(1, NJ + 1))
     assert lay.keys[4] == "elbow_flexion"
     assert sorted(j for _, js, _ in lay.groups for j in js) == list(range(1, NJ + 1))
+
+
+def test_figures_follow_the_files_presentation(arm7, tmp_path):
+    """The figure set and the joint symbols come from the file (presentation.figures = "chain",
+    symbol = "q"): Figure 1 needs the chain's own angles, the angle and torque figures are the
+    per-joint ones with a panel per joint."""
+    import matplotlib.pyplot as plt
+
+    from servelib.errors import InputError
+    from servelib.figures import body as fig_body
+    from servelib.figures import dynamics as fig_dyn
+    from servelib.figures import trajectory as fig_traj
+
+    model, body = arm7
+    with pytest.raises(InputError, match="q_deg"):
+        fig_body.body_figure1(model)
+    fig, _, _ = fig_body.body_figure1(model, np.array([20.0, -10.0, 100.0, 10.0, 30.0, -20.0, 50.0]))
+    assert fig._suptitle.get_text().startswith(r"joint angles $q_1 \ldots q_{7}$ (deg):")
+    assert {t.get_text() for t in fig.axes[0].texts} >= {f"$q_{{{n}}}$" for n in range(1, NJ + 1)}
+    plt.close(fig)
+    s = np.linspace(0.0, 1.0, 21)
+    q, qd, qdd = _states(21, 5)
+    label, fig = fig_traj.angle_figure({"flat": (s, q)}, model)
+    assert label == "jointAngles" and sum(ax.has_data() for ax in fig.axes) == NJ
+    plt.close(fig)
+    figs = fig_dyn.torque_figures({"flat": dynamics.inverse_dynamics(model, body, q, qd, qdd)}, {"flat": s}, model)
+    assert list(figs) == ["jointTorques"] and sum(ax.has_data() for ax in figs["jointTorques"].axes) == NJ
+    plt.close("all")
