@@ -153,7 +153,20 @@ def test_every_parameter_file_declares_exactly_its_tables():
 
     files = sorted(p for p in (Path(__file__).resolve().parent.parent / "data").glob("*.toml")
                    if p.name not in NON_PARAMETER_FILES)
-    assert sorted(p.stem for p in files) == sorted(TABLES)
+    root = Path(__file__).resolve().parent.parent
+    assert sorted([p.stem for p in files] + ["chains"]) == sorted(TABLES)
     for p in files:
         assert set(tomllib.loads(p.read_text())) <= set(TABLES[p.stem]), p.name
         load(p.stem)
+    for p in sorted((root / "data" / "chains").glob("*.toml")):   # every chain file: the tables of "chains"
+        assert set(tomllib.loads(p.read_text())) <= set(TABLES["chains"]), p.name
+        load(f"chains/{p.stem}")
+    for p in sorted((root / "tests" / "data" / "chains").glob("*.toml")):
+        assert set(tomllib.loads(p.read_text())) <= set(TABLES["chains"]), p.name
+
+
+def test_a_misspelled_table_of_a_chain_file_is_refused(data_copy):
+    path = data_copy / "chains" / "arm14.toml"
+    path.write_text(path.read_text().replace("[presentation]", "[presentaton]"))
+    with pytest.raises(DataFileError, match="presentaton"):
+        load("chains/arm14")
