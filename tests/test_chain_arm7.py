@@ -1,8 +1,10 @@
 """A chain that exists only as a data file (tests/data/chains/arm7.toml, seven joints, six bodies) runs
 through the chain reader, the dynamics, the exporters and the recording layout with no code of its
 own: its forward kinematics equals a hand computation and Pinocchio's on the exported URDF, MuJoCo
-and OpenSim load its exports and give the same body positions, and its inverse dynamics equals
-Pinocchio's RNEA, MuJoCo's mj_inverse and OpenSim's inverse dynamics at random states."""
+and OpenSim load its exports and give the same body positions, its inverse dynamics equals
+Pinocchio's RNEA, MuJoCo's mj_inverse and OpenSim's inverse dynamics at random states, its figures
+and recording tabs follow its [presentation], and the impact-posture IK reaches the serves'
+targets on its [limits] and [ik]."""
 
 import json
 import shutil
@@ -223,3 +225,25 @@ def test_figures_follow_the_files_presentation(arm7, tmp_path):
     figs = fig_dyn.torque_figures({"flat": dynamics.inverse_dynamics(model, body, q, qd, qdd)}, {"flat": s}, model)
     assert list(figs) == ["jointTorques"] and sum(ax.has_data() for ax in figs["jointTorques"].axes) == NJ
     plt.close("all")
+
+
+def test_impact_posture_ik_reaches_the_serves_targets(arm7):
+    """The IK at impact runs on the file's [limits] and [ik]: for each serve of the physics mode the
+    chain evaluated afresh at the solved angles and hip puts the racket head on the target with the
+    target's face normal, inside the ranges, the grip at its reference and the hip within its
+    bounds above standing."""
+    from servelib import aero, ik
+
+    model, _ = arm7
+    p = ik.IKParams.for_model(model)
+    assert p.n_joints == NJ and p.fixed == (7,) and p.hip_lower == model.standing_hip
+    postures = ik.solve_serves(model, aero.serve_launches("physics"), p)
+    assert sorted(postures) == ["flat", "kick", "slice"]
+    for P in postures.values():
+        r = P.ik
+        s = kinematics.forward_kinematics(ik.model_at_hip(model, r.hip_height), r.q)
+        assert np.linalg.norm(s.r_head_W - r.r_target_B) <= p.tol_position
+        assert 1.0 - s.n_rkt_W @ r.n_target_W <= p.tol_normal
+        assert np.all(r.q >= p.lower - 1e-12) and np.all(r.q <= p.upper + 1e-12)
+        assert r.q[6] == p.q_ref[6]
+        assert p.hip_lower - 1e-12 <= r.hip_height <= p.hip_upper + 1e-12
