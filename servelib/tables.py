@@ -25,7 +25,7 @@ import numpy as np
 from servelib.errors import InputError
 from servelib.precision import Precision
 from servelib.io import atomic_write_text
-from servelib.kinematics import N_JOINTS
+from servelib.kinematics import N_JOINTS, default_chain
 from servelib.params import load
 from servelib.provenance import stamp
 
@@ -86,7 +86,7 @@ def _check_rows(rows):
     models = {s: getattr(rows[s], "model", None) for s in rows}
     other = {s: m.name for s, m in models.items() if m is not None and not m.presentation.paper}
     if other:
-        raise InputError(f"Table 1 is the paper's table of its 12-DOF chain (theta_1..theta_12); "
+        raise InputError(f"Table 1 is the paper's table of its 12-DOF chain ({default_chain()}, theta_1..theta_12); "
                          f"rows {other} are postures of another chain")
     modes = {rows[s].mode for s in rows}
     if len(modes) != 1:
