@@ -62,7 +62,17 @@ TABLES = {
     "serve": ("request", "targets", "plausibility", "limits", "squad"),
     "trajectory": ("preparation", "joints", "swing_time", "evaluation", "physiology"),
     "uncertainty": ("inputs", "study"),
+    # every chain file of data/chains/ (servelib.kinematics, ik, trajectory, laws, hipdrive, anatomy)
+    "chains": ("chain", "axes", "lengths", "joint", "limits", "ik", "grip", "preparation", "joints", "physiology",
+               "caps", "torque", "sequence", "hip_drive", "anatomy", "presentation"),
 }
+
+
+def tables_of(name: str) -> tuple[str, ...] | None:
+    """The declared top-level tables of ``data/<name>.toml`` (:data:`TABLES`; a chain file
+    ``chains/<chain>`` has those of ``"chains"``), ``None`` for an undeclared file."""
+    folder, _, _ = name.rpartition("/")
+    return TABLES.get(folder or name)
 
 
 def data_dir() -> Path:
@@ -251,7 +261,7 @@ def read_data_file(path: str | os.PathLike, tables: tuple[str, ...] | None = Non
 
 @lru_cache(maxsize=None)
 def _load_cached(path: str, mtime_ns: int, size: int, name: str) -> DataFile:
-    d = read_data_file(path, TABLES.get(name))
+    d = read_data_file(path, tables_of(name))
     reference = REPOSITORY_DATA / f"{name}.toml"
     # a chain file's keys are its joints and bodies: the chain reader checks them (numbering, axes)
     if not name.startswith("chains/") and Path(path).resolve() != reference.resolve() and reference.is_file():
