@@ -48,7 +48,7 @@ from servelib.court import CourtParams, judge_serve
 from servelib.errors import InputError, ServelibError, SolverError
 from servelib.impact import ImpactParams, racket_from_ball
 from servelib.kinematics import N_JOINTS, ChainModel, forward_kinematics, head_jacobian, to_body
-from servelib.laws.min_jerk import H_JERK
+from servelib.laws.min_jerk import quintic_kkt
 from servelib.params import data_dir, load
 
 SERVES = aero.SERVES
@@ -608,60 +608,17 @@ def solve_ik_batch(model: ChainModel, r_target_B, n_target_W, params: ik.IKParam
 
 
 # --------------------------------------------------------------------------------------------------
-# Closed-form laws, batched (Sec. 4.3)
+# Closed-form laws (Sec. 4.3)
 # --------------------------------------------------------------------------------------------------
-def cubic_kkt_batch(J, delta, v, T, free):
-    """Coefficients ``c1, c2, c3`` (N, 12) of the paper's cubic (Eq. 22) for N problems.
-
-    Solves ``[[2I, A^T], [A, 0]] [x; lambda] = [0; b]`` (:func:`servelib.trajectory.kkt_system`)
-    with ``A = -(1/T) [2 J_f, J_f]``, ``b = v - (3/T) J_f Delta theta_f`` per sample. ``J`` (N, 3, 12)
-    m/rad, ``delta`` (N, 12) rad, ``v`` (N, 3) m/s, ``T`` (N,) s.
-    """
-    Jf = J[:, :, free]
-    n = 2 * Jf.shape[2]
-    Tn = T[:, None, None]
-    A = -np.concatenate([2.0 * Jf, Jf], axis=2) / Tn
-    b = v - 3.0 * np.einsum("nij,nj->ni", Jf, delta[:, free]) / T[:, None]
-    K = np.zeros((J.shape[0], n + 3, n + 3))
-    K[:, :n, :n] = 2.0 * np.eye(n)
-    K[:, :n, n:] = np.swapaxes(A, 1, 2)
-    K[:, n:, :n] = A
-    rhs = np.concatenate([np.zeros((J.shape[0], n)), b], axis=1)
-    sol = np.linalg.solve(K, rhs[..., None])[..., 0]
-    nf = n // 2
-    c1 = np.zeros(delta.shape)
-    c2 = np.zeros(delta.shape)
-    c1[:, free] = sol[:, :nf]
-    c2[:, free] = sol[:, nf:n]
-    c3 = np.where(free, delta - c1 - c2, 0.0)
-    return c1, c2, c3
-
-
-def quintic_kkt_batch(J, delta, v, T, free):
-    """``(b3, b4, b5)`` (N, 12, 3) of the minimum-jerk law with zero final acceleration for N
-    problems: the KKT system of :func:`servelib.laws.min_jerk.quintic_kkt`, same row order."""
+def law_coefficients(law, J, delta, v, T, free):
+    """Coefficients of N closed-form swings: the cubic's ``(c1, c2, c3)`` (N, 12) each
+    (:func:`servelib.trajectory.kkt_coefficients`) or the minimum-jerk ``b`` (N, 12, 3)
+    (:func:`servelib.laws.min_jerk.quintic_kkt`, zero final acceleration; 0 on frozen joints)."""
+    if law == "paper":
+        return trajectory.kkt_coefficients(J, delta, v, T, free)[:3]
     idx = np.flatnonzero(free)
-    nf = idx.size
-    N = J.shape[0]
-    nvar = 3 * nf
-    nc = 2 * nf + 3
-    K = np.zeros((N, nvar + nc, nvar + nc))
-    K[:, :nvar, :nvar] = np.kron(np.eye(nf), 2.0 * H_JERK)
-    A = np.zeros((N, nc, nvar))
-    rhs = np.zeros((N, nvar + nc))
-    for j in range(nf):
-        A[:, 2 * j, 3 * j:3 * j + 3] = 1.0
-        rhs[:, nvar + 2 * j] = delta[:, idx[j]]
-        A[:, 2 * j + 1, 3 * j:3 * j + 3] = (6.0, 12.0, 20.0)
-    Jf = J[:, :, idx]
-    for i in range(3):
-        A[:, 2 * nf + i, :] = (Jf[:, i, :, None] * np.array([3.0, 4.0, 5.0]) / T[:, None, None]).reshape(N, nvar)
-        rhs[:, nvar + 2 * nf + i] = v[:, i]
-    K[:, :nvar, nvar:] = np.swapaxes(A, 1, 2)
-    K[:, nvar:, :nvar] = A
-    z = np.linalg.solve(K, rhs[..., None])[..., 0]
-    b = np.zeros((N, N_JOINTS, 3))
-    b[:, idx, :] = z[:, :nvar].reshape(N, nf, 3)
+    b = np.zeros(delta.shape + (3,))
+    b[:, idx, :] = quintic_kkt(delta[:, idx], T, J[:, :, idx], v, "zero")[0]
     return b
 
 
@@ -861,10 +818,7 @@ def run_batch(ctx: Context, X: dict, *, ik_fallback: bool = True) -> dict:
         J = head_jacobian(ctx.model, st)
         T = X["T"]
         delta = sol.q - qI
-        if ctx.law == "paper":
-            coeffs = cubic_kkt_batch(J, delta, V, T, ctx.tp.free)
-        else:
-            coeffs = quintic_kkt_batch(J, delta, V, T, ctx.tp.free)
+        coeffs = law_coefficients(ctx.law, J, delta, V, T, ctx.tp.free)
         q, qd, qdd = evaluate_law(ctx.law, qI, coeffs, T, s_grid)
         flat = (a.reshape(n * M, N_JOINTS) for a in (q, qd, qdd))
         q2, qd2, qdd2 = flat
@@ -941,5 +895,5 @@ def table1_rms(ctx: Context, out: dict) -> dict:
 
 
 __all__ = ["BATCH_LAWS", "INPUTS", "Context", "context", "nominal_inputs", "run_one", "run_batch",
-           "solve_ik_batch", "cubic_kkt_batch", "quintic_kkt_batch", "evaluate_law", "results_for_ledger",
+           "solve_ik_batch", "law_coefficients", "evaluate_law", "results_for_ledger",
            "table1_rms", "ServeOutputs", "BatchIK", "ServelibError", "SolverError"]

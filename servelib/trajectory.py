@@ -308,15 +308,17 @@ def kkt_system(Jf, delta_f, v, T):
 
     ``A = -(1/T) [2 J_f, J_f]`` (3 x 2n_f), ``b = v - (3/T) J_f Delta theta_f`` (m/s) from
     ``J_f dq/dt(T) = v``, ``dq/dt(T) = (3 Delta theta - 2 c1 - c2)/T``; ``K = [[2I, A^T], [A, 0]]``.
-    ``T`` may be an array ``(nT,)``: then ``A`` is ``(nT, 3, 2n_f)``, ``b`` ``(nT, 3)``, ``K``
-    ``(nT, 2n_f+3, 2n_f+3)``.
+    Leading axes broadcast: ``Jf`` ``(..., 3, n_f)``, ``delta_f`` ``(..., n_f)``, ``v`` ``(..., 3)``,
+    ``T`` ``(...)`` give ``A`` ``(..., 3, 2n_f)``, ``b`` ``(..., 3)``, ``K`` ``(..., 2n_f+3, 2n_f+3)``
+    (one ``J`` and a grid of ``T`` ``(nT,)``, as :func:`sweep_T`; or one problem per sample).
     """
     T = np.asarray(T, dtype=float)[..., None, None]
-    M = np.hstack([2.0 * Jf, Jf])
+    Jf = np.asarray(Jf, dtype=float)
+    M = np.concatenate([2.0 * Jf, Jf], axis=-1)
     A = -M / T
-    b = v - 3.0 * (Jf @ delta_f) / T[..., 0]
-    n = M.shape[1]
-    K = np.zeros(T.shape[:-2] + (n + 3, n + 3))
+    b = v - 3.0 * np.einsum("...ij,...j->...i", Jf, delta_f) / T[..., 0]
+    n = M.shape[-1]
+    K = np.zeros(A.shape[:-2] + (n + 3, n + 3))
     K[..., :n, :n] = 2.0 * np.eye(n)
     K[..., :n, n:] = np.swapaxes(A, -1, -2)
     K[..., n:, :n] = A
@@ -332,6 +334,47 @@ def _coefficients(x, delta, free):
     c2[..., free] = x[..., nf:]
     c3 = np.where(free, delta - c1 - c2, 0.0)
     return c1, c2, c3
+
+
+def kkt_coefficients(J, delta_theta, v_target, T, free):
+    """The closed-form solution of the fixed-``T`` QP of Sec. 4.3 for problems on leading axes.
+
+    Solves ``[[2I, A^T], [A, 0]] [x; lambda] = [0; b]`` (:func:`kkt_system`) with one batched
+    ``numpy.linalg.solve``; no validation (:func:`solve_kkt` validates one problem and calls this).
+
+    Parameters
+    ----------
+    J : array (..., 3, n_joints)
+        Racket-head Jacobians at ``q^F``, m/rad.
+    delta_theta : array (..., n_joints)
+        ``theta^F - theta^I``, rad (0 on the frozen joints).
+    v_target : array (..., 3)
+        Racket-head velocities at impact, m/s.
+    T : float or array (...)
+        Swing durations, s, ``> 0``.
+    free : bool array (n_joints,)
+        Joints in the optimisation (the same for every problem).
+
+    Returns
+    -------
+    c1, c2, c3 : ndarray (..., n_joints)
+        Coefficients of Eq. 22, rad (0 on the frozen joints).
+    lam : ndarray (..., 3)
+        Multipliers of the impact-velocity rows.
+    x : ndarray (..., 2 n_free)
+        The unknowns ``[c1_f; c2_f]``.
+    K : ndarray (..., 2 n_free + 3, 2 n_free + 3)
+        The KKT matrices.
+    """
+    free = np.asarray(free, dtype=bool)
+    J = np.asarray(J, dtype=float)
+    delta = np.asarray(delta_theta, dtype=float)
+    A, b, K = kkt_system(J[..., free], delta[..., free], np.asarray(v_target, dtype=float), T)
+    n = A.shape[-1]
+    rhs = np.concatenate([np.zeros(b.shape[:-1] + (n,)), b], axis=-1)
+    sol = np.linalg.solve(K, rhs[..., None])[..., 0]
+    c1, c2, c3 = _coefficients(sol[..., :n], delta, free)
+    return c1, c2, c3, sol[..., n:], sol[..., :n], K
 
 
 def _impact_residual(J, c1, c2, c3, v, T):
@@ -370,16 +413,13 @@ def solve_kkt(J, delta_theta, v_target, T, free=None) -> KKTSolution:
     """
     t0 = time.perf_counter()
     Jf, delta, v, T, free = _check_problem(J, delta_theta, v_target, T, free)
-    A, b, K = kkt_system(Jf, delta[free], v, T)
-    n = A.shape[1]
-    sol = np.linalg.solve(K, np.concatenate([np.zeros(n), b]))
-    c1, c2, c3 = _coefficients(sol[:n], delta, free)
+    c1, c2, c3, lam, x, K = kkt_coefficients(J, delta, v, T, free)
     seconds = time.perf_counter() - t0
     res = float(_impact_residual(J, c1, c2, c3, v, T))
     if not np.isfinite(res) or res > RESIDUAL_RTOL * max(1.0, float(np.linalg.norm(v))):
         raise SolverError(f"closed-form KKT solve: impact-velocity residual {res:.3e} m/s exceeds "
                           f"{RESIDUAL_RTOL:g} x max(1, |v_target|)")
-    return KKTSolution(c1, c2, c3, sol[n:], res, float(sol[:n] @ sol[:n]), float(np.linalg.cond(K)),
+    return KKTSolution(c1, c2, c3, lam, res, float(x @ x), float(np.linalg.cond(K)),
                        "solved", "closed_form", seconds)
 
 
@@ -634,13 +674,9 @@ def _sweep_arrays(model, q_I, q_F, v_target, T_grid, free):
     T = as_finite_array("T_grid", T_grid)
     if T.ndim != 1 or T.size < 1 or np.any(T <= 0):
         raise InputError(f"T_grid must be a non-empty 1-D array of durations > 0 s, got {T}")
-    Jf, d, v, _, free = _check_problem(J, d, v_target, float(T[0]), free)
-    A, b, K = kkt_system(Jf, d[free], v, T)
-    n = A.shape[-1]
-    rhs = np.concatenate([np.zeros((T.size, n)), b], axis=-1)
-    sol = np.linalg.solve(K, rhs[..., None])[..., 0]
-    c1, c2, c3 = _coefficients(sol[:, :n], d, free)
-    return T, J, v, K, sol[:, :n], c1, c2, c3
+    _, d, v, _, free = _check_problem(J, d, v_target, float(T[0]), free)
+    c1, c2, c3, _, x, K = kkt_coefficients(J, d, v, T, free)
+    return T, J, v, K, x, c1, c2, c3
 
 
 def sweep_T(model: ChainModel, q_I, q_F, v_target, T_grid, free=None) -> TSweep:

@@ -33,66 +33,71 @@ H_JERK = (_G * _GW) @ _G.T
 
 
 def quintic_kkt(delta, T, J, v, final_acceleration: str = "zero"):
-    """Solve the minimum-jerk KKT system for ``nf`` joints.
+    """Solve the minimum-jerk KKT system for ``nf`` joints, for problems on leading axes.
 
     Parameters
     ----------
-    delta : array (nf,)
+    delta : array (..., nf)
         ``theta^f - theta^I`` of the joints, rad.
-    T : float
+    T : float or array (...)
         Duration, s.
-    J : array (m, nf)
+    J : array (..., m, nf)
         Velocity-constraint matrix (the racket-head Jacobian columns, m/rad), ``J dq/dt(T) = v``.
-    v : array (m,)
+    v : array (..., m)
         Prescribed ``J dq/dt(T)``, m/s.
     final_acceleration : ``"zero"`` or ``"free"``.
 
+    The leading axes of the inputs broadcast (one problem: none; a grid of ``T``; one problem per
+    sample); every problem is one matrix of a batched ``numpy.linalg.solve``. Constraint rows: per
+    joint ``(1, 1, 1) b_j = Delta_j`` then (zero final acceleration) ``(6, 12, 20) b_j = 0``, then
+    the ``m`` velocity rows.
+
     Returns
     -------
-    b : ndarray (nf, 3)
+    b : ndarray (..., nf, 3)
         ``(b3, b4, b5)`` per joint, rad (``q = theta^I + b3 s^3 + b4 s^4 + b5 s^5``).
-    nu : ndarray (m,)
+    nu : ndarray (..., m)
         Multipliers of the velocity rows.
-    cost : float
-        ``int_0^T |q'''|^2 dt``, rad^2/s^5.
+    cost : float or ndarray (...)
+        ``int_0^T |d^3q/dt^3|^2 dt``, rad^2/s^5 (a float for one problem).
     """
     if final_acceleration not in FINAL_ACCELERATION:
         raise InputError(f"final_acceleration must be one of {FINAL_ACCELERATION}, got {final_acceleration!r}")
-    delta = np.asarray(delta, float)
-    J = np.atleast_2d(np.asarray(J, float))
+    delta = np.atleast_1d(np.asarray(delta, float))
+    J = np.asarray(J, float)
+    J = J.reshape(1, -1) if J.ndim < 2 else J
     v = np.atleast_1d(np.asarray(v, float))
-    nf, m = delta.size, J.shape[0]
-    zero_acc = final_acceleration == "zero"
-    nc = nf * (2 if zero_acc else 1) + m
+    T = np.asarray(T, float)
+    nf, m = delta.shape[-1], J.shape[-2]
+    lead = np.broadcast_shapes(delta.shape[:-1], T.shape, J.shape[:-2], v.shape[:-1])
+    per = 2 if final_acceleration == "zero" else 1
+    nc = nf * per + m
     nvar = 3 * nf
-    K = np.zeros((nvar + nc, nvar + nc))
-    rhs = np.zeros(nvar + nc)
-    K[:nvar, :nvar] = np.kron(np.eye(nf), 2.0 * H_JERK)
-    rows = []
+    A = np.zeros(lead + (nc, nvar))
+    rhs = np.zeros(lead + (nvar + nc,))
     for j in range(nf):
-        r = np.zeros(nvar)
-        r[3 * j:3 * j + 3] = 1.0
-        rows.append((r, delta[j]))
-        if zero_acc:
-            r = np.zeros(nvar)
-            r[3 * j:3 * j + 3] = (6.0, 12.0, 20.0)
-            rows.append((r, 0.0))
-    for i in range(m):
-        r = np.zeros(nvar)
-        for j in range(nf):
-            r[3 * j:3 * j + 3] = J[i, j] * np.array([3.0, 4.0, 5.0]) / T
-        rows.append((r, v[i]))
-    A = np.array([r for r, _ in rows])
-    K[:nvar, nvar:] = A.T
-    K[nvar:, :nvar] = A
-    rhs[nvar:] = [b for _, b in rows]
-    if np.linalg.matrix_rank(A) < A.shape[0]:
-        raise SolverError(f"minimum-jerk constraints are rank deficient (rank {np.linalg.matrix_rank(A)} < "
-                          f"{A.shape[0]}): J restricted to the free joints must have full row rank")
-    z = np.linalg.solve(K, rhs)
-    b = z[:nvar].reshape(nf, 3)
-    cost = float(np.einsum("ja,ab,jb->", b, H_JERK, b)) / T**5
-    return b, z[nvar:][-m:], cost
+        A[..., per * j, 3 * j:3 * j + 3] = 1.0
+        rhs[..., nvar + per * j] = delta[..., j]
+        if per == 2:
+            A[..., per * j + 1, 3 * j:3 * j + 3] = (6.0, 12.0, 20.0)
+    Jb = np.broadcast_to(J, lead + (m, nf))
+    A[..., per * nf:, :] = (Jb[..., None] * np.array([3.0, 4.0, 5.0]) / T[..., None, None, None]).reshape(
+        lead + (m, nvar))
+    rhs[..., nvar + per * nf:] = v
+    # the rows of one joint leave b_j one direction (two with a free final acceleration) on which
+    # (3, 4, 5) is not zero, so A has full row rank exactly when J does
+    rank = np.linalg.matrix_rank(Jb) if nf >= m else np.zeros(lead, int)
+    if np.any(rank < m):
+        raise SolverError(f"minimum-jerk constraints are rank deficient (J of rank {int(np.min(rank))} < {m}): "
+                          "J restricted to the free joints must have full row rank")
+    K = np.zeros(lead + (nvar + nc, nvar + nc))
+    K[..., :nvar, :nvar] = np.kron(np.eye(nf), 2.0 * H_JERK)
+    K[..., :nvar, nvar:] = np.swapaxes(A, -1, -2)
+    K[..., nvar:, :nvar] = A
+    z = np.linalg.solve(K, rhs[..., None])[..., 0]
+    b = z[..., :nvar].reshape(lead + (nf, 3))
+    cost = np.einsum("...ja,ab,...jb->...", b, H_JERK, b) / T**5
+    return b, z[..., nvar + nc - m:], (float(cost) if cost.ndim == 0 else cost)
 
 
 def _evaluator(qI, idx, b, T):
@@ -119,7 +124,7 @@ def plan(model, q_initial, q_final, v_target, T=None, *, settings, traj, body=No
     grid = None
     if T is None:
         Ts = T_grid(settings)
-        costs = np.array([quintic_kkt((qF - qI)[idx], Tk, J[:, idx], v, final_acceleration)[2] for Tk in Ts])
+        costs = quintic_kkt((qF - qI)[idx], np.asarray(Ts, float), J[:, idx], v, final_acceleration)[2]
         T = float(Ts[int(np.argmin(costs))])
         grid = {"T": Ts, "cost": costs}
     b, nu, cost = quintic_kkt((qF - qI)[idx], float(T), J[:, idx], v, final_acceleration)

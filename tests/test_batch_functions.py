@@ -1,0 +1,117 @@
+"""The library's batched solvers (a leading axis of N problems, N = 1 for one serve) against
+independent references: the cubic and quintic KKT solves against the minimum-norm closed form and
+the optimality conditions, at N = 1 and N > 1 with broadcast inputs."""
+
+import numpy as np
+import pytest
+
+from servelib import trajectory
+from servelib.laws.min_jerk import H_JERK, quintic_kkt
+
+FREE = np.array([True] * 10 + [False] * 2)
+
+
+def _problems(n, seed=0):
+    rng = np.random.default_rng(seed)
+    J = rng.normal(0.0, 0.5, (n, 3, 12))
+    d = np.where(FREE, rng.normal(0.0, 0.8, (n, 12)), 0.0)
+    v = rng.normal(0.0, 20.0, (n, 3))
+    T = 0.2 + 0.3 * rng.random(n)
+    return J, d, v, T
+
+
+def _min_norm_cubic(J, d, v, T):
+    """``x = A^+ b`` of ``A = -(1/T) [2 J_f, J_f]``, ``b = v - (3/T) J_f d_f``: the minimum of
+    ``|c1_f|^2 + |c2_f|^2`` on ``A x = b`` by the pseudo-inverse (no KKT matrix)."""
+    Jf = J[:, FREE]
+    A = -np.hstack([2.0 * Jf, Jf]) / T
+    b = v - 3.0 * Jf @ d[FREE] / T
+    return np.linalg.pinv(A) @ b
+
+
+@pytest.mark.parametrize("n", [1, 7])
+def test_cubic_kkt_is_the_minimum_norm_solution(n):
+    J, d, v, T = _problems(n)
+    c1, c2, c3, lam, x, K = trajectory.kkt_coefficients(J, d, v, T, FREE)
+    assert c1.shape == (n, 12) and lam.shape == (n, 3) and K.shape == (n, 23, 23)
+    for i in range(n):
+        ref = _min_norm_cubic(J[i], d[i], v[i], T[i])
+        assert np.max(np.abs(x[i] - ref)) <= 1e-10 * max(1.0, np.max(np.abs(ref)))
+        # the polynomial reaches the final posture and the impact velocity (Eq. 22, 25)
+        assert np.allclose(c1[i] + c2[i] + c3[i], d[i], atol=1e-12)
+        qd_T = (c1[i] + 2.0 * c2[i] + 3.0 * c3[i]) / T[i]
+        assert np.allclose(J[i] @ qd_T, v[i], atol=1e-9)
+        assert np.all(c1[i][~FREE] == 0.0) and np.all(c3[i][~FREE] == 0.0)
+
+
+def test_cubic_kkt_broadcasts_one_problem_over_a_grid_of_T():
+    """One J, delta, v and three durations: each row is the per-serve solve at that T."""
+    J, d, v, _ = _problems(1, seed=1)
+    Ts = np.array([0.22, 0.3, 0.41])
+    c1, c2, c3, *_ = trajectory.kkt_coefficients(J[0], d[0], v[0], Ts, FREE)
+    assert c1.shape == (3, 12)
+    for k, T in enumerate(Ts):
+        one = trajectory.solve_kkt(J[0], d[0], v[0], T, free=FREE)
+        assert np.max(np.abs(c2[k] - one.c2)) <= 1e-12 * max(1.0, np.max(np.abs(one.c2)))
+        ref = _min_norm_cubic(J[0], d[0], v[0], T)
+        assert np.max(np.abs(np.concatenate([c1[k][FREE], c2[k][FREE]]) - ref)) <= 1e-10 * np.max(np.abs(ref))
+
+
+def _quintic_constraints(d, T, J, v):
+    """Rows of ``A b = r`` for ``b = (b3, b4, b5)`` per joint: end posture, zero end acceleration,
+    impact velocity (written out here from q(s) = b3 s^3 + b4 s^4 + b5 s^5)."""
+    nf, m = d.size, J.shape[0]
+    A, r = [], []
+    for j in range(nf):
+        for coef, rhs in (((1.0, 1.0, 1.0), d[j]), ((6.0, 12.0, 20.0), 0.0)):
+            row = np.zeros(3 * nf)
+            row[3 * j:3 * j + 3] = coef
+            A.append(row)
+            r.append(rhs)
+    for i in range(m):
+        A.append(np.concatenate([J[i, j] * np.array([3.0, 4.0, 5.0]) / T for j in range(nf)]))
+        r.append(v[i])
+    return np.array(A), np.array(r)
+
+
+@pytest.mark.parametrize("n", [1, 6])
+def test_quintic_kkt_is_feasible_and_optimal(n):
+    """The constraints hold and the cost gradient 2 H b lies in the row space of the constraints
+    (the first-order optimality of the equality-constrained QP, checked by least squares); the cost
+    is the quadrature of |q'''|^2 of the returned quintic."""
+    J, d, v, T = _problems(n, seed=2)
+    idx = np.flatnonzero(FREE)
+    b, nu, cost = quintic_kkt(d[:, idx], T, J[:, :, idx], v)
+    assert b.shape == (n, 10, 3) and nu.shape == (n, 3) and cost.shape == (n,)
+    s, w = np.polynomial.legendre.leggauss(8)
+    s, w = 0.5 * (s + 1.0), 0.5 * w
+    for i in range(n):
+        A, r = _quintic_constraints(d[i, idx], T[i], J[i][:, idx], v[i])
+        x = b[i].reshape(-1)
+        assert np.max(np.abs(A @ x - r)) <= 1e-9 * max(1.0, np.max(np.abs(r)))
+        g = 2.0 * np.kron(np.eye(10), H_JERK) @ x
+        mult, *_ = np.linalg.lstsq(A.T, g, rcond=None)
+        assert np.max(np.abs(A.T @ mult - g)) <= 1e-8 * np.max(np.abs(g))
+        jerk = (6.0 * b[i][:, 0, None] + 24.0 * b[i][:, 1, None] * s + 60.0 * b[i][:, 2, None] * s**2) / T[i] ** 3
+        assert cost[i] == pytest.approx(T[i] * np.sum(w * np.sum(jerk**2, axis=0)), rel=1e-12)
+
+
+def test_quintic_kkt_one_problem_and_a_grid_of_T():
+    """The scalar call returns a float cost; a grid of T on one problem equals the scalar calls."""
+    J, d, v, _ = _problems(1, seed=3)
+    idx = np.flatnonzero(FREE)
+    Ts = np.array([0.25, 0.35])
+    b, nu, cost = quintic_kkt(d[0, idx], Ts, J[0][:, idx], v[0])
+    for k, T in enumerate(Ts):
+        b1, nu1, c1 = quintic_kkt(d[0, idx], T, J[0][:, idx], v[0])
+        assert isinstance(c1, float)
+        assert np.max(np.abs(b[k] - b1)) <= 1e-12 * np.max(np.abs(b1))
+        assert cost[k] == pytest.approx(c1, rel=1e-12)
+
+
+def test_quintic_kkt_rank_deficient_jacobian_raises():
+    J, d, v, T = _problems(2, seed=4)
+    idx = np.flatnonzero(FREE)
+    J[1, 2] = 2.0 * J[1, 0]
+    with pytest.raises(ValueError, match="rank"):
+        quintic_kkt(d[:, idx], T, J[:, :, idx], v)
