@@ -40,9 +40,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from servelib import aero, dynamics, ik, laws, trajectory
-from servelib.aero.aim import solve_aim
+from servelib.aero.aim import solve_aim, solve_aim_batch
 from servelib.aero.coefficients import AeroParams, BallParams
-from servelib.aero.flight import fly, hermite
+from servelib.aero.flight import Flights, fly, fly_batch
 from servelib.aero.paper import ServeSpec, paper_impact_fit
 from servelib.court import CourtParams, judge_serve
 from servelib.errors import InputError, ServelibError, SolverError
@@ -188,229 +188,25 @@ def _flight_one(ctx, r0, v, w, aa):
     return fl, judge_serve(fl, ctx.court)
 
 
-# Batched aim (physics mode): the Newton-Broyden iteration of solve_aim, one coroutine per sample,
-# with every residual flight of one round integrated together (RK4 over N, Hermite landing).
-def _robinson_accel(vx, vy, vz, W, u, k, g, L, a: AeroParams, cd0, clw, clvw):
-    """:func:`servelib.aero.flight.fast_accel` of the robinson2018 law for N balls (same operations)."""
-    ux, uy, uz = u
-    V = np.sqrt(vx * vx + vy * vy + vz * vz)
-    cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-    cn = np.sqrt(cx * cx + cy * cy + cz * cz)
-    Wp = W * cn / V
-    dv = V - a.v_ref
-    cd = cd0 + a.cd_v * dv + (a.cd_w + a.cd_vw * dv) * Wp
-    cl = (clw + clvw * dv) * Wp
-    kd = -k * cd * V
-    km = np.where(cn > 0.0, k * cl * V * V / np.where(cn > 0.0, cn, 1.0), 0.0)
-    return kd * vx + km * cx, kd * vy + km * cy, kd * vz + km * cz - g, -W * V / L
+def _sample_aero_batch(a: AeroParams, X: dict) -> AeroParams:
+    """``a`` with one drag ``cd0`` and lift factor per sample ((N,) coefficient arrays, as
+    :func:`servelib.aero.flight.fly_batch` takes them)."""
+    ls = np.asarray(X["lift_scale"], float)
+    return dataclasses.replace(a, cd0=np.asarray(X["cd0"], float), cl_w=a.cl_w * ls, cl_vw=a.cl_vw * ls)
 
 
-def _rk4_batch(r0, v0, w0, a: AeroParams, ball: BallParams, cd0, clw, clvw, z_stop, keep_all):
-    """:func:`servelib.aero.flight._rk4_flight` for N balls (the same operations, so the same nodes):
-    ``(t (N, K), S (7, N, K), A (4, N, K), count (N,), ok (N,))`` with the nodes of each ball up to
-    the first with ``z <= z_stop`` (``count`` of them; only the last two when not ``keep_all``);
-    ``ok`` False where it does not get there within ``t_max`` or its state is not finite."""
-    n = r0.shape[0]
-    W = np.sqrt(w0[:, 0] ** 2 + w0[:, 1] ** 2 + w0[:, 2] ** 2)
-    Wn = np.where(W > 0, W, 1.0)
-    u = tuple(np.where(W > 0, w0[:, i] / Wn, 0.0) for i in range(3))
-    k, g, L = ball.k, ball.g, a.spin_decay_length
-
-    def f(vx, vy, vz, WW, idx):
-        return _robinson_accel(vx, vy, vz, WW, tuple(c[idx] for c in u), k, g, L, a, cd0[idx], clw[idx], clvw[idx])
-
-    h = a.fast_step
-    h2, h6 = 0.5 * h, h / 6.0
-    n_max = int(math.ceil(a.t_max / h))
-    K = n_max + 1 if keep_all else 2
-    Tn, Sn, An = np.zeros((n, K)), np.zeros((7, n, K)), np.zeros((4, n, K))
-    count = np.zeros(n, int)
-    ok = np.zeros(n, bool)
-    act = np.arange(n)
-    x, y, z = (r0[:, i].copy() for i in range(3))
-    vx, vy, vz = (v0[:, i].copy() for i in range(3))
-    WW = W.copy()
-    a0, a1, a2, a3 = f(vx, vy, vz, WW, act)
-    tt = np.zeros(n)
-
-    def put(idx, slot, st, ac, t_):
-        Tn[idx, slot] = t_
-        for q in range(7):
-            Sn[q, idx, slot] = st[q]
-        for q in range(4):
-            An[q, idx, slot] = ac[q]
-
-    put(act, 0, (x, y, z, vx, vy, vz, WW), (a0, a1, a2, a3), tt)
-    count[:] = 1
-    for step in range(1, n_max + 1):
-        if act.size == 0:
-            break
-        vx2, vy2, vz2, W2 = vx + h2 * a0, vy + h2 * a1, vz + h2 * a2, WW + h2 * a3
-        b = f(vx2, vy2, vz2, W2, act)
-        vx3, vy3, vz3, W3 = vx + h2 * b[0], vy + h2 * b[1], vz + h2 * b[2], WW + h2 * b[3]
-        c = f(vx3, vy3, vz3, W3, act)
-        vx4, vy4, vz4, W4 = vx + h * c[0], vy + h * c[1], vz + h * c[2], WW + h * c[3]
-        d = f(vx4, vy4, vz4, W4, act)
-        x = x + h6 * (vx + 2.0 * (vx2 + vx3) + vx4)
-        y = y + h6 * (vy + 2.0 * (vy2 + vy3) + vy4)
-        z = z + h6 * (vz + 2.0 * (vz2 + vz3) + vz4)
-        vx = vx + h6 * (a0 + 2.0 * (b[0] + c[0]) + d[0])
-        vy = vy + h6 * (a1 + 2.0 * (b[1] + c[1]) + d[1])
-        vz = vz + h6 * (a2 + 2.0 * (b[2] + c[2]) + d[2])
-        WW = WW + h6 * (a3 + 2.0 * (b[3] + c[3]) + d[3])
-        tt = tt + h
-        fin = np.isfinite(x + y + z + vx + vy + vz + WW)
-        a0, a1, a2, a3 = f(vx, vy, vz, WW, act)
-        if keep_all:
-            put(act, step, (x, y, z, vx, vy, vz, WW), (a0, a1, a2, a3), tt)
-        else:  # shift: keep the last two nodes
-            Tn[act, 0], Sn[:, act, 0], An[:, act, 0] = Tn[act, 1 if step > 1 else 0], \
-                Sn[:, act, 1 if step > 1 else 0], An[:, act, 1 if step > 1 else 0]
-            put(act, 1, (x, y, z, vx, vy, vz, WW), (a0, a1, a2, a3), tt)
-        count[act] = step + 1 if keep_all else 2
-        stop = (z <= z_stop) | ~fin
-        if np.any(stop):
-            ok[act[stop]] = fin[stop]
-            keep = ~stop
-            act = act[keep]
-            x, y, z, vx, vy, vz, WW = (c_[keep] for c_ in (x, y, z, vx, vy, vz, WW))
-            a0, a1, a2, a3 = (c_[keep] for c_ in (a0, a1, a2, a3))
-            tt = tt[keep]
-    return Tn, Sn, An, count, ok
-
-
-def _hermite_crossing_batch(t0, s0, a0, t1, s1, a1, comp, level, live):
-    """:func:`servelib.aero.flight._hermite_crossing` for N node pairs (``s`` (7, N), ``a`` (4, N)):
-    ``(t (N,), state (7, N))`` where component ``comp`` of the interpolant equals ``level``."""
-    from servelib.aero.flight import HERMITE_MAX_ITERATIONS
-
-    n = t0.shape[0]
-    dt = np.where(live, t1 - t0, 1.0)
-    d0 = np.stack([s0[3], s0[4], s0[5], a0[0], a0[1], a0[2], a0[3]])
-    d1 = np.stack([s1[3], s1[4], s1[5], a1[0], a1[1], a1[2], a1[3]])
-    p0, p1 = s0[comp] - level, s1[comp] - level
-    lo, hi = np.zeros(n), np.ones(n)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        th = np.where(p0 != p1, p0 / np.where(p0 != p1, p0 - p1, 1.0), 0.5)
-    live = live.copy()
-    for _ in range(HERMITE_MAX_ITERATIONS):
-        if not live.any():
-            break
-        val, der = hermite(p0, d0[comp], p1, d1[comp], th, dt)
-        up = (val > 0) == (p0 > 0)
-        lo = np.where(live & up, th, lo)
-        hi = np.where(live & ~up, th, hi)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.where(der != 0.0, val / np.where(der != 0.0, der * dt, 1.0), 0.0)
-        new = th - step
-        bis = ~((lo <= new) & (new <= hi)) | (step == 0.0)
-        new = np.where(bis, 0.5 * (lo + hi), new)
-        conv = np.abs(new - th) < 1e-15
-        th = np.where(live, new, th)
-        live &= ~conv
-    state = np.stack([hermite(s0[i], d0[i], s1[i], d1[i], th, dt)[0] for i in range(7)])
-    return t0 + th * dt, state
-
-
-def _pair(Tn, Sn, An, j):
-    """Nodes ``j`` and ``j + 1`` (``j`` (N,)) of every ball."""
-    r = np.arange(Tn.shape[0])
-    return Tn[r, j], Sn[:, r, j], An[:, r, j], Tn[r, j + 1], Sn[:, r, j + 1], An[:, r, j + 1]
-
-
-def fast_landing_batch(r0, v0, w0, a: AeroParams, ball: BallParams, cd0, clw, clvw, z_plane):
-    """``(x, y, ok)`` (N,): :func:`servelib.aero.flight.fast_landing` for N balls (RK4 of step
-    ``fast_step``, landing by the cubic Hermite interpolant); ``ok`` False where it does not land."""
-    Tn, Sn, An, count, ok = _rk4_batch(r0, v0, w0, a, ball, cd0, clw, clvw, z_plane, keep_all=False)
-    t, st = _hermite_crossing_batch(*_pair(Tn, Sn, An, np.zeros(len(ok), int)), 2, z_plane, ok)
-    return st[0], st[1], ok
-
-
-def _first_crossing(Tn, Sn, count, comp, level, rising):
-    """Index ``j`` of the first node pair bracketing ``level`` (as ``_crossing_in``), -1 if none."""
-    v = Sn[comp] - level
-    a_, b_ = v[:, :-1], v[:, 1:]
-    br = (a_ < 0) & (0 <= b_) if rising else (a_ > 0) & (0 >= b_)
-    br &= np.arange(v.shape[1] - 1)[None, :] < (count - 1)[:, None]
-    return np.where(br.any(axis=1), np.argmax(br, axis=1), -1)
-
-
-def flight_batch(ctx: Context, r0, v0, w0, cd0, clw, clvw):
-    """Landing point, bounce point, net clearance (NaN before the net) and legality of N fast-path
-    flights (:func:`servelib.aero.flight.fly` with ``method="fast"`` and
-    :func:`servelib.court.judge_serve`); ``ok`` False where a ball does not land (then the scalar
-    path is used)."""
+def _judge_batch(ctx: Context, fb: Flights):
+    """``(net clearance (N,) m, NaN before the net; legal (N,))`` of N flights
+    (:func:`servelib.court.judge_serve` on each)."""
     from types import SimpleNamespace
 
-    from servelib.aero.flight import _net_crossing
-
-    b, court = ctx.ball, ctx.court
-    Tn, Sn, An, count, ok = _rk4_batch(r0, v0, w0, ctx.aero, b, cd0, clw, clvw, 0.0, keep_all=True)
-    n = len(ok)
-    last = np.maximum(count - 2, 0)
-    tl, sl = _hermite_crossing_batch(*_pair(Tn, Sn, An, last), 2, 0.0, ok)
-    jb = _first_crossing(Tn, Sn, count, 2, b.radius, rising=False)
-    jn = _first_crossing(Tn, Sn, count, 1, court.net_y, rising=True)
-    ok &= jb >= 0
-    tb, sb = _hermite_crossing_batch(*_pair(Tn, Sn, An, np.maximum(jb, 0)), 2, b.radius, ok)
-    has_net = ok & (jn >= 0)
-    tn, sn = _hermite_crossing_batch(*_pair(Tn, Sn, An, np.maximum(jn, 0)), 1, court.net_y, has_net)
-    land = np.stack([sl[0], sl[1], np.zeros(n)], 1)
-    bounce = np.stack([sb[0], sb[1], np.zeros(n)], 1)
-    clear = np.full(n, np.nan)
-    legal = np.zeros(n, bool)
-    for i in np.flatnonzero(ok):
-        net = _net_crossing(tn[i], sn[0, i], sn[2, i], court, b.radius) if has_net[i] and tn[i] <= tl[i] else None
-        jd = judge_serve(SimpleNamespace(bounce_point=bounce[i], net=net), court)
-        legal[i] = jd.legal
+    n = len(fb.landed)
+    clear, legal = np.full(n, np.nan), np.zeros(n, bool)
+    for i in np.flatnonzero(fb.landed):
+        net = fb.net(i, ctx.court, ctx.ball.radius)
+        legal[i] = judge_serve(SimpleNamespace(bounce_point=fb.bounce_point[i], net=net), ctx.court).legal
         clear[i] = np.nan if net is None else net.clearance
-    return land, bounce, clear, legal, ok
-
-
-def aim_batch(ctx: Context, serve: str, X: dict) -> tuple:
-    """Physics-mode launches of N samples of one serve: ``(r0 (N, 3), v (N, 3), w (N, 3), ok (N,))``,
-    the launch of :func:`servelib.aero.aim.solve_aim` (robinson2018, the sample's drag and lift) by
-    the same iteration, its flights integrated together; ``ok`` False where it did not converge."""
-    from servelib.aero.aim import ELEVATION_MARGIN, aim_iterations, launch_direction, vacuum_aim_angles
-
-    a, b = ctx.aero, ctx.ball
-    sp = ctx.specs[serve]
-    n = len(X["T"])
-    w = np.asarray(sp.spin, float)[None, :] * X["spin_scale"][:, None]
-    r0 = np.empty((n, 3))
-    r0[:, 0], r0[:, 1], r0[:, 2] = a.physics_impact_point[0], a.physics_impact_point[1], X["contact_height"]
-    cd0 = np.asarray(X["cd0"], float)
-    clw = np.array([a.cl_w * float(v) for v in X["lift_scale"]])
-    clvw = np.array([a.cl_vw * float(v) for v in X["lift_scale"]])
-    z_plane = 0.0 if a.physics_aim_at == "landing" else b.radius
-    aim = np.asarray(sp.target, float)
-    el_max = 0.5 * math.pi - ELEVATION_MARGIN
-    cos = []
-    req = {}
-    for i in range(n):
-        az, el = vacuum_aim_angles(r0[i], sp.speed, aim, b.g, z_plane)
-        co = aim_iterations(np.array([az, 0.0 if el is None else el]), a.aim_tolerance, a.aim_max_iterations,
-                            a.aim_fd_step, el_max)
-        cos.append(co)
-        req[i] = next(co)
-    best = {}
-    while req:
-        ids = np.array(sorted(req))
-        P = np.array([req[i] for i in ids])
-        v = sp.speed * launch_direction(P[:, 0], P[:, 1])
-        xs, ys, ok = fast_landing_batch(r0[ids], v, w[ids], a, b, cd0[ids], clw[ids], clvw[ids], z_plane)
-        nxt = {}
-        for k, i in enumerate(ids):
-            F = np.array([xs[k] - aim[0], ys[k] - aim[1]]) if ok[k] else None
-            try:
-                nxt[i] = cos[i].send(F)
-            except StopIteration as stop:
-                best[i] = stop.value[0]
-        req = nxt
-    p = np.array([best[i][1] for i in range(n)])
-    conv = np.array([best[i][0] <= a.aim_tolerance for i in range(n)])
-    v = sp.speed * launch_direction(p[:, 0], p[:, 1])
-    return r0, v, w, conv
+    return clear, legal
 
 
 # --------------------------------------------------------------------------------------------------
@@ -773,16 +569,16 @@ def _ball_batch(ctx, X, n):
             r0[:], v[:], land[:], bounce[:], legal[:] = r, vv, fl.landing_point, fl.bounce_point, jd.legal
             clear[:] = np.nan if fl.net is None else fl.net.clearance
         else:
-            batched = ctx.aero.default_model == "robinson2018"
-            conv = np.zeros(n, bool)
-            if batched:
-                r0b, vb, _, conv = aim_batch(ctx, s, X)
-                clw = np.array([ctx.aero.cl_w * float(v_) for v_ in X["lift_scale"]])
-                clvw = np.array([ctx.aero.cl_vw * float(v_) for v_ in X["lift_scale"]])
-                fb = flight_batch(ctx, r0b, vb, w, np.asarray(X["cd0"], float), clw, clvw)
-                conv = conv & fb[4]
-                r0[:], v[:] = r0b, vb
-                land[:], bounce[:], clear[:], legal[:] = fb[0], fb[1], fb[2], fb[3]
+            a, sp = ctx.aero, ctx.specs[s]
+            aa = _sample_aero_batch(a, X)
+            r0[:] = a.physics_impact_point
+            r0[:, 2] = X["contact_height"]
+            v[:], _, conv = solve_aim_batch(r0, sp.speed, w, sp.target, a.default_model, at=a.physics_aim_at,
+                                            ball=ctx.ball, aero=aa)
+            fb = fly_batch(r0, v, w, a.default_model, ball=ctx.ball, court=ctx.court, aero=aa)
+            conv &= fb.landed
+            land[:], bounce[:] = fb.landing_point, fb.bounce_point
+            clear[:], legal[:] = _judge_batch(ctx, fb)
             for i in np.flatnonzero(~conv):
                 xi = {k: X[k][i] for k in INPUTS}
                 # not converged or not landed (the scalar solver says why), or another coefficient model

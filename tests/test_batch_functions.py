@@ -115,3 +115,93 @@ def test_quintic_kkt_rank_deficient_jacobian_raises():
     J[1, 2] = 2.0 * J[1, 0]
     with pytest.raises(ValueError, match="rank"):
         quintic_kkt(d[:, idx], T, J[:, :, idx], v)
+
+
+# ---- ball flight and aim ---------------------------------------------------------------------------
+def _launches(n, seed=5):
+    rng = np.random.default_rng(seed)
+    r0 = np.column_stack([0.2 + 0.2 * rng.random(n), 0.3 * rng.random(n), 2.7 + 0.3 * rng.random(n)])
+    v0 = np.column_stack([rng.normal(0.0, 1.5, n), 40.0 + 15.0 * rng.random(n), -4.0 + 3.0 * rng.random(n)])
+    w0 = np.column_stack([-300.0 * rng.random(n), rng.normal(0.0, 50.0, n), rng.normal(0.0, 150.0, n)])
+    return r0, v0, w0
+
+
+@pytest.mark.parametrize("n", [1, 5])
+def test_fly_batch_lands_where_the_reference_lands(n):
+    """N fast flights at once, each with its own drag coefficient, against scipy's DOP853
+    (``fly(method="reference")``, rtol 1e-10) of each ball; the RK4 + Hermite bound of
+    tests/test_aero.py (20 um, 2 um on the net clearance)."""
+    import dataclasses
+
+    from servelib.aero import AeroParams, fly, fly_batch
+    from servelib.court import CourtParams
+
+    a, court = AeroParams.from_data(), CourtParams.from_data()
+    r0, v0, w0 = _launches(n)
+    cd0 = a.cd0 * np.linspace(0.9, 1.1, n)
+    fb = fly_batch(r0, v0, w0, "robinson2018", aero=dataclasses.replace(a, cd0=cd0))
+    assert fb.landed.all() and fb.landing_point.shape == (n, 3)
+    for i in range(n):
+        ref = fly(r0[i], v0[i], w0[i], "robinson2018", aero=dataclasses.replace(a, cd0=float(cd0[i])))
+        assert np.linalg.norm(fb.landing_point[i] - ref.landing_point) < 2e-5
+        assert np.linalg.norm(fb.bounce_point[i] - ref.bounce_point) < 2e-5
+        assert fb.landing_time[i] == pytest.approx(ref.landing_time, abs=2e-7)
+        net = fb.net(i, court, ref.ball_radius)
+        assert (net is None) == (ref.net is None)
+        if net is not None:
+            assert net.clearance == pytest.approx(ref.net.clearance, abs=2e-6)
+
+
+def test_fly_batch_vacuum_is_the_parabola_and_broadcasts_one_launch():
+    """In vacuum RK4 and the cubic Hermite are exact: the landing of one launch velocity and spin
+    broadcast over three heights is the closed form x0 + v t, z0 + v_z t - g t^2 / 2 = 0."""
+    from servelib.aero import BallParams, fly_batch
+
+    g = BallParams.from_data().g
+    r0 = np.array([[0.5, 0.0, 2.6], [0.5, 0.0, 2.8], [0.5, 0.0, 3.0]])
+    v0, w0 = np.array([1.0, 45.0, -3.0]), np.array([0.0, 0.0, 50.0])
+    fb = fly_batch(r0, v0, w0, "vacuum")
+    t = (v0[2] + np.sqrt(v0[2] ** 2 + 2.0 * g * r0[:, 2])) / g
+    assert np.allclose(fb.landing_time, t, rtol=0, atol=1e-12)
+    assert np.allclose(fb.landing_point[:, :2], r0[:, :2] + t[:, None] * v0[:2], rtol=0, atol=1e-10)
+
+
+def test_fly_batch_flags_a_ball_that_does_not_land():
+    """A ball that cannot land within integrator.t_max is flagged, the others are flown; the scalar
+    fly raises for it."""
+    import dataclasses
+
+    from servelib.aero import AeroParams, fly, fly_batch
+    from servelib.errors import SolverError
+
+    a = AeroParams.from_data()
+    r0, v0, w0 = _launches(2)
+    v0[1] = [0.0, 5.0, 40.0]  # almost straight up: far longer than t_max below
+    short = dataclasses.replace(a, t_max=2.5)
+    fb = fly_batch(r0, v0, w0, "robinson2018", aero=short)
+    assert fb.landed.tolist() == [True, False]
+    assert np.isnan(fb.landing_point[1]).all()
+    with pytest.raises(SolverError, match="t_max"):
+        fly(r0[1], v0[1], w0[1], "robinson2018", aero=short, method="fast")
+
+
+@pytest.mark.parametrize("n", [1, 4])
+def test_solve_aim_batch_lands_on_the_target_by_the_reference(n):
+    """Each batched aim, flown by DOP853, lands on the target within the aim tolerance plus the
+    fast path's error (3.5 um, tests/test_aero.py), and agrees with the scalar solve_aim."""
+    import dataclasses
+
+    from servelib.aero import AeroParams, fly, solve_aim, solve_aim_batch
+
+    a = AeroParams.from_data()
+    r0, _, w0 = _launches(n, seed=6)
+    aim = np.array([-0.4, 17.5])
+    cd0 = a.cd0 * np.linspace(0.95, 1.05, n)
+    v, miss, conv = solve_aim_batch(r0, 50.0, w0, aim, "robinson2018", aero=dataclasses.replace(a, cd0=cd0))
+    assert conv.all() and np.all(miss <= a.aim_tolerance)
+    for i in range(n):
+        ai = dataclasses.replace(a, cd0=float(cd0[i]))
+        ref = fly(r0[i], v[i], w0[i], "robinson2018", aero=ai)
+        assert np.linalg.norm(ref.landing_point[:2] - aim) < a.aim_tolerance + 3.5e-6
+        one = solve_aim(r0[i], 50.0, w0[i], aim, "robinson2018", aero=ai)
+        assert np.linalg.norm(one.launch_velocity - v[i]) < 1e-5

@@ -24,10 +24,11 @@ from servelib.aero.coefficients import (AIM_AT, METHODS, MODELS, MODES, SERVES, 
                                         BallLimits, BallParams, aerodynamic_acceleration, check_spin,
                                         check_velocity, coefficient_law, coefficients, model_name,
                                         spin_perpendicular)
-from servelib.aero.flight import (HERMITE_MAX_ITERATIONS, Flight, NetCrossing, NoLanding, check_r0, fast_accel,
-                                  fast_landing, fly, reference_rhs)
+from servelib.aero.flight import (HERMITE_MAX_ITERATIONS, Flight, Flights, NetCrossing, NoLanding, check_r0,
+                                  fast_accel, fast_accel_batch, fast_landing, fast_landing_batch, fly, fly_batch,
+                                  per_ball, reference_rhs)
 from servelib.aero.aim import (BACKTRACK_STEPS, CLOSEST_APPROACH_MAX_EVALUATIONS, ELEVATION_MARGIN,
-                               AimSolution, launch_direction, solve_aim, vacuum_aim_angles)
+                               AimSolution, launch_direction, solve_aim, solve_aim_batch, vacuum_aim_angles)
 from servelib.aero.paper import (FIT_HEIGHT_MARGIN, FIT_MAX_EVALUATIONS, FIT_START, FIT_START_MARGIN,
                                  FIT_TOLERANCE, NO_LANDING_POINT, GravityFit, ImpactPointFit, PaperComparison,
                                  PaperRow, ServeLaunch, ServeSpec, compare_with_paper, fit_gravity,
@@ -40,11 +41,11 @@ __all__ = [
     "aerodynamic_acceleration", "check_spin", "check_velocity", "coefficient_law", "coefficients", "model_name",
     "spin_perpendicular",
     # flight
-    "HERMITE_MAX_ITERATIONS", "Flight", "NetCrossing", "NoLanding", "check_r0", "fast_accel", "fast_landing", "fly",
-    "reference_rhs",
+    "HERMITE_MAX_ITERATIONS", "Flight", "Flights", "NetCrossing", "NoLanding", "check_r0", "fast_accel",
+    "fast_accel_batch", "fast_landing", "fast_landing_batch", "fly", "fly_batch", "per_ball", "reference_rhs",
     # aim
     "BACKTRACK_STEPS", "CLOSEST_APPROACH_MAX_EVALUATIONS", "ELEVATION_MARGIN", "AimSolution", "launch_direction",
-    "solve_aim", "vacuum_aim_angles",
+    "solve_aim", "solve_aim_batch", "vacuum_aim_angles",
     # paper
     "FIT_HEIGHT_MARGIN", "FIT_MAX_EVALUATIONS", "FIT_START", "FIT_START_MARGIN", "FIT_TOLERANCE", "NO_LANDING_POINT",
     "GravityFit", "ImpactPointFit", "PaperComparison", "PaperRow", "ServeLaunch", "ServeSpec", "compare_with_paper",

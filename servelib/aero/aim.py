@@ -16,7 +16,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from servelib.aero.coefficients import AIM_AT, AeroParams, BallParams, check_spin, model_name
-from servelib.aero.flight import NoLanding, check_r0, fast_accel, fast_landing
+from servelib.aero.flight import NoLanding, check_r0, fast_accel, fast_landing, fast_landing_batch, per_ball
 from servelib.errors import InputError, SolverError, as_finite_array, check_range
 
 #: Launch elevations are kept within +-(pi/2 - this) rad in :func:`solve_aim` (away from vertical,
@@ -325,3 +325,53 @@ def solve_aim(r0, speed, w0, aim, model: str | None = None, *, at: str = "landin
                        elevation=float(p[1]), launch_velocity=v, landing_point=landing,
                        miss=float(np.linalg.norm(landing - aim)), iterations=it,
                        trajectories=count[0], status="converged", polish_iterations=polish_iterations)
+
+
+def solve_aim_batch(r0, speed: float, w0, aim, model: str | None = None, *, at: str = "landing",
+                    ball: BallParams | None = None, aero: AeroParams | None = None):
+    """:func:`solve_aim` for N balls: the same Newton-Broyden iteration (:func:`aim_iterations`) per
+    ball, the flights of every ball's next residual integrated together
+    (:func:`~servelib.aero.flight.fast_landing_batch`).
+
+    ``r0``, ``w0`` (N, 3) m, rad/s; one ``speed`` (m/s) and ``aim`` (court point, m) for all;
+    ``aero`` may hold per-ball coefficients (an (N,) array field, e.g. a sampled ``cd0``). No
+    polishing and no closest-approach search: returns ``(launch_velocity (N, 3) m/s, miss (N,) m,
+    converged (N,) bool)``, ``converged`` False where the iteration stopped above ``aim.tolerance``
+    (:func:`solve_aim` of that ball then says why).
+    """
+    ball = BallParams.from_data() if ball is None else ball
+    aero = AeroParams.from_data() if aero is None else aero
+    model = model_name(model, aero)
+    if at not in AIM_AT:
+        raise InputError(f"at must be one of {AIM_AT}, got {at!r}")
+    r0 = as_finite_array("r0", r0)
+    if r0.ndim != 2 or r0.shape[1] != 3:
+        raise InputError(f"r0 must have shape (N, 3) (m), got {r0.shape}")
+    n = r0.shape[0]
+    w0 = np.broadcast_to(as_finite_array("w0", w0), (n, 3))
+    checked = [_check_aim(r0[i], speed, w0[i], aim, ball, aero) for i in range(n)]
+    aim = checked[0][3] if n else np.zeros(3)
+    z_plane = 0.0 if at == "landing" else ball.radius
+    el_max = 0.5 * math.pi - ELEVATION_MARGIN
+    iters, req = [], {}
+    for i in range(n):
+        az, el = vacuum_aim_angles(r0[i], speed, aim, ball.g, z_plane)
+        iters.append(aim_iterations(np.array([az, 0.0 if el is None else el]), aero.aim_tolerance,
+                                    aero.aim_max_iterations, aero.aim_fd_step, el_max))
+        req[i] = next(iters[i])
+    best = {}
+    while req:
+        ids = np.array(sorted(req))
+        P = np.array([req[i] for i in ids])
+        v = speed * launch_direction(P[:, 0], P[:, 1])
+        xs, ys, _, ok = fast_landing_batch(r0[ids], v, w0[ids], model, ball, per_ball(aero, ids), z_plane)
+        nxt = {}
+        for k, i in enumerate(ids):
+            try:
+                nxt[i] = iters[i].send(np.array([xs[k] - aim[0], ys[k] - aim[1]]) if ok[k] else None)
+            except StopIteration as stop:
+                best[i] = stop.value[0]
+        req = nxt
+    p = np.array([best[i][1] for i in range(n)]).reshape(n, 2)
+    miss = np.array([best[i][0] for i in range(n)])
+    return speed * launch_direction(p[:, 0], p[:, 1]), miss, miss <= aero.aim_tolerance

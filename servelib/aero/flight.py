@@ -46,6 +46,7 @@ A non-finite state, more evaluations than allowed, or no landing within ``t_max`
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -278,6 +279,23 @@ def fast_accel(model: str, ball: BallParams, aero: AeroParams, w0):
     return f
 
 
+def _rk4_step(s, a, f, h):
+    """One classical RK4 step of length ``h`` (s) from state ``s = (x, y, z, vx, vy, vz, W)`` with
+    ``a = f(vx, vy, vz, W)``; plain arithmetic, so one ball (floats) or N balls (arrays)."""
+    x, y, z, vx, vy, vz, W = s
+    h2, h6 = 0.5 * h, h / 6.0
+    vx2, vy2, vz2, W2 = vx + h2 * a[0], vy + h2 * a[1], vz + h2 * a[2], W + h2 * a[3]
+    b = f(vx2, vy2, vz2, W2)
+    vx3, vy3, vz3, W3 = vx + h2 * b[0], vy + h2 * b[1], vz + h2 * b[2], W + h2 * b[3]
+    c = f(vx3, vy3, vz3, W3)
+    vx4, vy4, vz4, W4 = vx + h * c[0], vy + h * c[1], vz + h * c[2], W + h * c[3]
+    d = f(vx4, vy4, vz4, W4)
+    return (x + h6 * (vx + 2.0 * (vx2 + vx3) + vx4), y + h6 * (vy + 2.0 * (vy2 + vy3) + vy4),
+            z + h6 * (vz + 2.0 * (vz2 + vz3) + vz4), vx + h6 * (a[0] + 2.0 * (b[0] + c[0]) + d[0]),
+            vy + h6 * (a[1] + 2.0 * (b[1] + c[1]) + d[1]), vz + h6 * (a[2] + 2.0 * (b[2] + c[2]) + d[2]),
+            W + h6 * (a[3] + 2.0 * (b[3] + c[3]) + d[3]))
+
+
 def _rk4_flight(r0, v0, w0, f, dt, t_max, z_stop, keep_all):
     """Integrate with fixed-step RK4 until the centre height drops to ``z_stop``, at most
     ``ceil(t_max / dt)`` steps (else :class:`NoLanding`; a non-finite state is a SolverError).
@@ -288,35 +306,23 @@ def _rk4_flight(r0, v0, w0, f, dt, t_max, z_stop, keep_all):
     x, y, z = float(r0[0]), float(r0[1]), float(r0[2])
     vx, vy, vz = float(v0[0]), float(v0[1]), float(v0[2])
     W = math.sqrt(float(w0[0]) ** 2 + float(w0[1]) ** 2 + float(w0[2]) ** 2)
-    h, h2, h6 = dt, 0.5 * dt, dt / 6.0
     a = f(vx, vy, vz, W)
     t = 0.0
-    nodes = [(t, (x, y, z, vx, vy, vz, W), a)]
+    st = (x, y, z, vx, vy, vz, W)
+    nodes = [(t, st, a)]
     n_max = int(math.ceil(t_max / dt))
     for _ in range(n_max):
-        vx2, vy2, vz2, W2 = vx + h2 * a[0], vy + h2 * a[1], vz + h2 * a[2], W + h2 * a[3]
-        b = f(vx2, vy2, vz2, W2)
-        vx3, vy3, vz3, W3 = vx + h2 * b[0], vy + h2 * b[1], vz + h2 * b[2], W + h2 * b[3]
-        c = f(vx3, vy3, vz3, W3)
-        vx4, vy4, vz4, W4 = vx + h * c[0], vy + h * c[1], vz + h * c[2], W + h * c[3]
-        d = f(vx4, vy4, vz4, W4)
-        x += h6 * (vx + 2.0 * (vx2 + vx3) + vx4)
-        y += h6 * (vy + 2.0 * (vy2 + vy3) + vy4)
-        z += h6 * (vz + 2.0 * (vz2 + vz3) + vz4)
-        vx += h6 * (a[0] + 2.0 * (b[0] + c[0]) + d[0])
-        vy += h6 * (a[1] + 2.0 * (b[1] + c[1]) + d[1])
-        vz += h6 * (a[2] + 2.0 * (b[2] + c[2]) + d[2])
-        W += h6 * (a[3] + 2.0 * (b[3] + c[3]) + d[3])
-        t += h
-        if not math.isfinite(x + y + z + vx + vy + vz + W):
+        st = _rk4_step(st, a, f, dt)
+        t += dt
+        if not math.isfinite(sum(st)):
             raise _nonfinite("fast", t)
-        a = f(vx, vy, vz, W)
-        node = (t, (x, y, z, vx, vy, vz, W), a)
+        a = f(*st[3:])
+        node = (t, st, a)
         if keep_all:
             nodes.append(node)
         else:
             nodes = [nodes[-1], node]
-        if z <= z_stop:
+        if st[2] <= z_stop:
             return nodes
     raise NoLanding(f"ball did not land within t_max = {t_max:g} s")
 
@@ -401,6 +407,226 @@ def _fly_fast(r0, v0, w0, model, ball, court, aero) -> Flight:
                   landing_time=tl, bounce_point=np.array([sb[0], sb[1], 0.0]),
                   bounce_velocity=np.array(sb[3:6]), bounce_time=tb,
                   net=crossing, ball_radius=ball.radius, nfev=4 * (len(nodes) - 1) + 1)
+
+
+# ---- fast path, batched: the same RK4 and Hermite events on N balls as arrays --------------------
+@dataclass(frozen=True)
+class Flights:
+    """N fast-path flights (:func:`fly_batch`); rows of balls that did not land are NaN.
+
+    Attributes
+    ----------
+    landing_point, bounce_point : ndarray, (N, 3)
+        As :class:`Flight` (m).
+    landing_time, bounce_time : ndarray, (N,)
+        s.
+    net_time, net_x, net_z : ndarray, (N,)
+        The net-plane crossing of the centre (s, m, m); NaN where the ball reaches the ground first.
+    landed : ndarray, (N,) bool
+        False where a ball does not land within ``t_max`` or its state is not finite (the scalar
+        :func:`fly` raises :class:`SolverError` for those).
+    """
+
+    landing_point: np.ndarray
+    bounce_point: np.ndarray
+    landing_time: np.ndarray
+    bounce_time: np.ndarray
+    net_time: np.ndarray
+    net_x: np.ndarray
+    net_z: np.ndarray
+    landed: np.ndarray
+
+    def net(self, i: int, court: CourtParams, R: float) -> NetCrossing | None:
+        """Ball ``i``'s :class:`NetCrossing`, ``None`` if it reaches the ground before the net."""
+        if not np.isfinite(self.net_time[i]):
+            return None
+        return _net_crossing(self.net_time[i], self.net_x[i], self.net_z[i], court, R)
+
+
+def per_ball(aero: AeroParams, idx) -> AeroParams:
+    """``aero`` with every per-ball coefficient (an array field, one value per ball) taken at ``idx``."""
+    arrays = {k: v[idx] for k, v in vars(aero).items() if isinstance(v, np.ndarray) and v.ndim == 1}
+    return dataclasses.replace(aero, **arrays) if arrays else aero
+
+
+def fast_accel_batch(model: str, ball: BallParams, aero: AeroParams, w0):
+    """:func:`fast_accel` for N balls of spins ``w0`` (N, 3): ``f(vx, vy, vz, W)`` on (N,) arrays,
+    the same operations. A coefficient of ``aero`` may be an (N,) array (one value per ball, e.g. a
+    sampled drag ``cd0``): the coefficient laws are plain arithmetic."""
+    k, g, L = ball.k, ball.g, aero.spin_decay_length
+    w0 = np.asarray(w0, float)
+    if model == "vacuum":
+        zero = np.zeros(w0.shape[0])
+        return lambda vx, vy, vz, W: (zero, zero, zero - g, zero)
+    law = coefficient_law(model, ball, aero)
+    W0 = np.sqrt(w0[:, 0] ** 2 + w0[:, 1] ** 2 + w0[:, 2] ** 2)
+    Wn = np.where(W0 > 0, W0, 1.0)
+    ux, uy, uz = (np.where(W0 > 0, w0[:, i] / Wn, 0.0) for i in range(3))
+
+    def f(vx, vy, vz, W):
+        V = np.sqrt(vx * vx + vy * vy + vz * vz)
+        cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        cn = np.sqrt(cx * cx + cy * cy + cz * cz)
+        cd, cl = law(V, W * cn / V)
+        kd = -k * cd * V
+        km = np.where(cn > 0.0, k * cl * V * V / np.where(cn > 0.0, cn, 1.0), 0.0)
+        return kd * vx + km * cx, kd * vy + km * cy, kd * vz + km * cz - g, -W * V / L
+    return f
+
+
+def _rk4_flights(r0, v0, w0, f, dt, t_max, z_stop, keep_all):
+    """:func:`_rk4_flight` for N balls (``r0, v0, w0`` (N, 3)): ``(t (N, K), S (7, N, K),
+    A (4, N, K), count (N,), ok (N,))``, the nodes of each ball up to the first with ``z <= z_stop``
+    (``count`` of them; the last two when not ``keep_all``). A ball that stopped keeps its state
+    while the others fly on; ``ok`` is False where a ball does not get there within ``t_max`` or its
+    state is not finite."""
+    n = r0.shape[0]
+    st = (*(r0[:, i].astype(float) for i in range(3)), *(v0[:, i].astype(float) for i in range(3)),
+          np.sqrt(w0[:, 0] ** 2 + w0[:, 1] ** 2 + w0[:, 2] ** 2))
+    a = f(*st[3:])
+    n_max = int(math.ceil(t_max / dt))
+    K = n_max + 1 if keep_all else 2
+    Tn, Sn, An = np.zeros((n, K)), np.zeros((7, n, K)), np.zeros((4, n, K))
+    Sn[:, :, 0], An[:, :, 0] = st, a
+    count = np.ones(n, int)
+    ok = np.zeros(n, bool)
+    live = np.ones(n, bool)
+    t = 0.0
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        for step in range(1, n_max + 1):
+            new = _rk4_step(st, a, f, dt)
+            t += dt
+            st = tuple(np.where(live, u, v) for u, v in zip(new, st))
+            a = tuple(np.broadcast_to(u, (n,)) for u in f(*st[3:]))
+            fin = np.isfinite(sum(st))
+            j = np.flatnonzero(live)
+            slot = step if keep_all else 1
+            if not keep_all and step > 1:
+                Tn[j, 0], Sn[:, j, 0], An[:, j, 0] = Tn[j, 1], Sn[:, j, 1], An[:, j, 1]
+            Tn[j, slot] = t
+            Sn[:, j, slot] = np.stack(st)[:, j]
+            An[:, j, slot] = np.stack(a)[:, j]
+            count[j] = slot + 1
+            stop = live & ((st[2] <= z_stop) | ~fin)
+            ok[stop] = fin[stop]
+            live &= ~stop
+            if not live.any():
+                break
+    return Tn, Sn, An, count, ok
+
+
+def _hermite_crossings(t0, s0, a0, t1, s1, a1, comp, level, live):
+    """:func:`_hermite_crossing` for N node pairs (``s`` (7, N), ``a`` (4, N)), the same iteration:
+    ``(t (N,), state (7, N))`` where component ``comp`` of the interpolant equals ``level``; only the
+    pairs where ``live`` are solved (the others are returned at ``theta = p0 / (p0 - p1)``)."""
+    n = t0.shape[0]
+    dt = np.where(live, t1 - t0, 1.0)
+    d0 = np.stack([s0[3], s0[4], s0[5], a0[0], a0[1], a0[2], a0[3]])
+    d1 = np.stack([s1[3], s1[4], s1[5], a1[0], a1[1], a1[2], a1[3]])
+    p0, p1 = s0[comp] - level, s1[comp] - level
+    lo, hi = np.zeros(n), np.ones(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        th = np.where(p0 != p1, p0 / np.where(p0 != p1, p0 - p1, 1.0), 0.5)
+        live = live.copy()
+        for _ in range(HERMITE_MAX_ITERATIONS):
+            if not live.any():
+                break
+            val, der = hermite(p0, d0[comp], p1, d1[comp], th, dt)
+            up = (val > 0) == (p0 > 0)
+            lo = np.where(live & up, th, lo)
+            hi = np.where(live & ~up, th, hi)
+            step = np.where(der != 0.0, val / np.where(der != 0.0, der * dt, 1.0), 0.0)
+            new = th - step
+            bis = ~((lo <= new) & (new <= hi)) | (step == 0.0)
+            new = np.where(bis, 0.5 * (lo + hi), new)
+            conv = np.abs(new - th) < 1e-15
+            th = np.where(live, new, th)
+            live &= ~conv
+    state = np.stack([hermite(s0[i], d0[i], s1[i], d1[i], th, dt)[0] for i in range(7)])
+    return t0 + th * dt, state
+
+
+def _pair(Tn, Sn, An, j):
+    """Nodes ``j`` and ``j + 1`` (``j`` (N,)) of every ball."""
+    r = np.arange(Tn.shape[0])
+    return Tn[r, j], Sn[:, r, j], An[:, r, j], Tn[r, j + 1], Sn[:, r, j + 1], An[:, r, j + 1]
+
+
+def _first_crossings(Sn, count, comp, level, rising):
+    """Index ``j`` of every ball's first node pair bracketing ``level`` (as :func:`_crossing_in`),
+    -1 where none."""
+    v = Sn[comp] - level
+    a_, b_ = v[:, :-1], v[:, 1:]
+    br = (a_ < 0) & (0 <= b_) if rising else (a_ > 0) & (0 >= b_)
+    br &= np.arange(v.shape[1] - 1)[None, :] < (count - 1)[:, None]
+    return np.where(br.any(axis=1), np.argmax(br, axis=1), -1)
+
+
+def _check_balls(r0, v0, w0, ball, aero):
+    """``(r0, v0, w0)`` (N, 3) checked as :func:`check_launch` checks one ball."""
+    r0 = as_finite_array("r0", r0)
+    if r0.ndim != 2 or r0.shape[1] != 3:
+        raise InputError(f"r0 must have shape (N, 3) (m), got {r0.shape}")
+    n = r0.shape[0]
+    v0 = np.broadcast_to(check_velocity("v0", v0, aero, last=True), (n, 3))
+    w0 = np.broadcast_to(check_spin("w0", w0, aero, last=True), (n, 3))
+    if np.any(r0[:, 2] <= ball.radius):
+        raise InputError(f"r0 heights z = {r0[:, 2].min():g} m must be above the ball radius {ball.radius:g} m")
+    return r0, v0, w0
+
+
+def fast_landing_batch(r0, v0, w0, model: str, ball: BallParams, aero: AeroParams, z_plane: float):
+    """:func:`fast_landing` for N balls (``r0, v0, w0`` (N, 3); ``aero`` may hold per-ball
+    coefficients, :func:`fast_accel_batch`): ``(x, y, t, landed)`` (N,) where each centre reaches
+    ``z_plane``; ``landed`` False where it does not within ``t_max``. No input checks (the aim solver's
+    inner loop)."""
+    f = fast_accel_batch(model, ball, aero, w0)
+    Tn, Sn, An, count, ok = _rk4_flights(r0, v0, w0, f, aero.fast_step, aero.t_max, z_plane, keep_all=False)
+    t, st = _hermite_crossings(*_pair(Tn, Sn, An, np.zeros(len(ok), int)), 2, z_plane, ok)
+    return st[0], st[1], t, ok
+
+
+def fly_batch(r0, v0, w0, model: str | None = None, *, ball: BallParams | None = None,
+              court: CourtParams | None = None, aero: AeroParams | None = None) -> Flights:
+    """N balls flown by the fast method of :func:`fly` at once: the same RK4 steps and Hermite
+    events, evaluated on arrays (the nodes of every ball are those of ``fly(..., method="fast")``).
+
+    Parameters
+    ----------
+    r0 : array (N, 3); v0, w0 : array (N, 3) or (3,)
+        Launch states (m, m/s, rad/s), each checked as :func:`fly` checks one.
+    model : str, optional
+        Coefficient model (default ``data/aero.toml`` ``model.default``).
+    aero : AeroParams, optional
+        A coefficient may be an (N,) array: one value per ball.
+
+    Returns
+    -------
+    Flights
+        Landing, bounce and net crossing of every ball; ``landed`` False where a ball does not land.
+    """
+    ball = BallParams.from_data() if ball is None else ball
+    court = CourtParams.from_data() if court is None else court
+    aero = AeroParams.from_data() if aero is None else aero
+    model = model_name(model, aero)
+    r0, v0, w0 = _check_balls(r0, v0, w0, ball, aero)
+    f = fast_accel_batch(model, ball, aero, w0)
+    Tn, Sn, An, count, ok = _rk4_flights(r0, v0, w0, f, aero.fast_step, aero.t_max, 0.0, keep_all=True)
+    n = len(ok)
+    tl, sl = _hermite_crossings(*_pair(Tn, Sn, An, np.maximum(count - 2, 0)), 2, 0.0, ok)
+    jb = _first_crossings(Sn, count, 2, ball.radius, rising=False)
+    jn = _first_crossings(Sn, count, 1, court.net_y, rising=True)
+    ok &= jb >= 0
+    tb, sb = _hermite_crossings(*_pair(Tn, Sn, An, np.maximum(jb, 0)), 2, ball.radius, ok)
+    has_net = ok & (jn >= 0)
+    tn, sn = _hermite_crossings(*_pair(Tn, Sn, An, np.maximum(jn, 0)), 1, court.net_y, has_net)
+    has_net &= tn <= tl
+    nan = np.where(ok, 1.0, np.nan)
+    z = np.zeros(n)
+    return Flights(landing_point=np.stack([sl[0], sl[1], z], 1) * nan[:, None],
+                   bounce_point=np.stack([sb[0], sb[1], z], 1) * nan[:, None], landing_time=tl * nan,
+                   bounce_time=tb * nan, net_time=np.where(has_net, tn, np.nan),
+                   net_x=np.where(has_net, sn[0], np.nan), net_z=np.where(has_net, sn[2], np.nan), landed=ok)
 
 
 def fly(r0, v0, w0, model: str | None = None, *, ball: BallParams | None = None,
