@@ -9,18 +9,20 @@ batched path is tested against). Both return the same :class:`SampleOutputs` fie
 Stages of the batched path:
 
 * ball (Sec. 3): paper mode flies the published launch vectors in vacuum from the impact point they
-  imply (the same for every sample: computed once); physics mode solves the aim of each sample with
-  the scalar fast path (:func:`servelib.aero.aim.solve_aim`, RK4 + Hermite landing, ~2 ms) and flies
-  it with ``fly(method="fast")``. The Newton iterations of the aim differ in number per sample, so
-  the scalar solver is kept (``benchmarks/bench_batch.py`` times the stage);
+  imply (the same for every sample: computed once); physics mode solves the aims of all samples with
+  :func:`servelib.aero.aim.solve_aim_batch` (the aim's iteration per sample, every round's flights
+  integrated together) and flies them with :func:`servelib.aero.flight.fly_batch` (the fast
+  method); a sample whose aim does not converge or whose ball does not land is redone by the
+  scalar :func:`~servelib.aero.aim.solve_aim` and ``fly(method="fast")``;
 * impact: :func:`servelib.impact.racket_from_ball` on all samples at once (it broadcasts); e_A enters
   linearly through ``v_n = v0.n + lambda / (1 + e_A)``, so one call at the nominal e_A is corrected
   per sample;
-* impact-posture IK (Sec. 4, Table 1): :func:`solve_ik_batch`, Newton's method on the KKT conditions
-  of the IK problem of :mod:`servelib.ik` with the joint ranges as an active set, started from the
-  nominal posture; samples that do not converge go to :func:`servelib.ik.solve_impact_posture`;
-* law: the closed-form laws ``paper`` (cubic KKT, Eq. 22, Sec. 4.3) and ``min_jerk`` (quintic KKT),
-  one batched ``numpy.linalg.solve`` per serve;
+* impact-posture IK (Sec. 4, Table 1): :func:`servelib.ik.solve_impact_postures`, Newton's method
+  on the KKT conditions with the joint ranges as an active set, started from the nominal posture;
+  samples that do not converge go to :func:`servelib.ik.solve_impact_posture`;
+* law: the closed-form laws ``paper`` (cubic KKT, Eq. 22, Sec. 4.3,
+  :func:`servelib.trajectory.kkt_coefficients`) and ``min_jerk`` (quintic KKT,
+  :func:`servelib.laws.min_jerk.quintic_kkt`), one batched ``numpy.linalg.solve`` per serve;
 * inverse dynamics (Sec. 5): :func:`servelib.dynamics.inverse_dynamics` over all samples and times;
   the torques are linear in the arm's mass scale (masses and inertias scaled together, centres of
   mass kept), so two evaluations (scale 1 and 2) give every sample's torques exactly.
@@ -33,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,18 +63,6 @@ INPUTS = ("cd0", "lift_scale", "contact_height", "spin_scale", "e_A", "mu", "T",
 ARM_BODIES = (1, 2, 3)
 #: Trunk joints whose IK weight is ``10**ik_torso_weight_log10`` (paper numbers 1-3).
 TRUNK_JOINTS = (0, 1, 2)
-
-# Batched IK (numerical settings of the Newton iteration, not physics).
-#: Newton iterations before a sample is handed to the per-serve solver.
-IK_MAX_ITER = 40
-#: Central-difference step of the constraint Hessian (rad): O(eps^2) ~ 1e-12 relative error, which
-#: changes only the convergence rate, never the solution (the KKT residual is evaluated exactly).
-IK_HESSIAN_STEP = 1e-6
-#: Converged when the largest Newton step is below this (rad, m) and the constraints hold.
-IK_STEP_TOL = 1e-12
-#: A bound multiplier more negative than this (1, cost units per rad) releases the bound.
-IK_MULTIPLIER_TOL = 1e-10
-
 
 @dataclass(frozen=True)
 class Context:
@@ -207,200 +196,6 @@ def _judge_batch(ctx: Context, fb: Flights):
         legal[i] = judge_serve(SimpleNamespace(bounce_point=fb.bounce_point[i], net=net), ctx.court).legal
         clear[i] = np.nan if net is None else net.clearance
     return clear, legal
-
-
-# --------------------------------------------------------------------------------------------------
-# Impact-posture IK, batched (Sec. 4; the problem of servelib.ik)
-# --------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class BatchIK:
-    """Result of :func:`solve_ik_batch` for N postures.
-
-    ``q`` (N, 12) rad; ``hip_height`` (N,) m; ``converged`` (N,) bool (Newton met the tolerances of
-    ``data/ik.toml`` with a consistent active set); ``fallback`` (N,) bool (solved by
-    :func:`servelib.ik.solve_impact_posture` instead); ``iterations`` (N,); ``position_error`` m and
-    ``normal_error`` (1 - n.n_target) (N,).
-    """
-
-    q: np.ndarray
-    hip_height: np.ndarray
-    converged: np.ndarray
-    fallback: np.ndarray
-    iterations: np.ndarray
-    position_error: np.ndarray
-    normal_error: np.ndarray
-
-
-def _ik_eval(model, p: ik.IKParams, x, q_ref, r_t, e1, e2, free, h0):
-    """Constraints ``c`` (N, 5) and their Jacobian (N, 5, nf + 1) of the IK at ``x = (q_free, h)``."""
-    n = x.shape[0]
-    q = np.broadcast_to(q_ref, (n, N_JOINTS)).copy()
-    q[:, free] = x[:, :-1]
-    s = forward_kinematics(model, q)
-    r = s.r_head_W.copy()
-    r[:, 2] += x[:, -1] - h0
-    nr = s.n_rkt_W
-    Jv = head_jacobian(model, s)[:, :, free]
-    Jn = np.swapaxes(np.cross(s.axis_W, nr[:, None, :]), 1, 2)[:, :, free]
-    c = np.concatenate([r - r_t, np.sum(nr * e1, -1)[:, None], np.sum(nr * e2, -1)[:, None]], axis=1)
-    J = np.zeros((n, 5, len(free) + 1))
-    J[:, :3, :-1] = Jv
-    J[:, 2, -1] = 1.0
-    J[:, 3, :-1] = np.einsum("ni,nij->nj", e1, Jn)
-    J[:, 4, :-1] = np.einsum("ni,nij->nj", e2, Jn)
-    return c, J, nr
-
-
-def perp_basis_batch(n):
-    """:func:`servelib.kinematics.perp_basis` for (N, 3) unit vectors: ``e1 = n x a / |n x a|`` with
-    ``a`` the coordinate axis least aligned with ``n``, ``e2 = n x e1``."""
-    a = np.eye(3)[np.argmin(np.abs(n), axis=1)]
-    e1 = np.cross(n, a)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    return e1, np.cross(n, e1)
-
-
-def solve_ik_batch(model: ChainModel, r_target_B, n_target_W, params: ik.IKParams, weights, x0_q, x0_h,
-                   fallback: bool = True) -> BatchIK:
-    """Impact postures of N samples: the IK problem of :func:`servelib.ik.solve_impact_posture`.
-
-    Minimise ``sum_i w_i (theta_i - theta_ref,i)^2 + w_h (h - h_0)^2`` over the free joints and the
-    hip height ``h``, subject to ``r_head(q) + (h - h_0) e_z = r_target`` (Eq. 10), ``n_rkt . e1 =
-    n_rkt . e2 = 0`` (Eq. 9; ``e1, e2`` complete ``n_target``) and the joint and hip ranges.
-
-    Method: Newton's method on the KKT conditions (exact constraint Jacobians of
-    :func:`servelib.kinematics.head_jacobian` and ``d n / d theta_i = a_i x n``; the constraint
-    Hessians by central differences of those Jacobians) with a primal-dual active set on the
-    bounds: a free variable that would leave its range is put on it, an active bound whose
-    multiplier has the wrong sign is released. Converged: constraint residuals within
-    ``params.tol_position`` / ``tol_normal``, a Newton step below :data:`IK_STEP_TOL` and every bound
-    multiplier of the right sign. Others are solved by the per-serve multistart SLSQP if
-    ``fallback``.
-
-    Parameters
-    ----------
-    model : ChainModel
-    r_target_B : (N, 3) m, body frame; n_target_W : (N, 3) unit.
-    params : ik.IKParams
-        Ranges, fixed joints, hip settings and tolerances (its ``weights`` are replaced per sample).
-    weights : (N, 12)
-        Cost weights per sample (1/rad^2).
-    x0_q : (N, 12) or (12,) rad; x0_h : (N,) or float, m
-        Starting postures (e.g. the nominal solution).
-
-    Returns
-    -------
-    BatchIK
-    """
-    r_t = np.atleast_2d(np.asarray(r_target_B, float))
-    nt = np.atleast_2d(np.asarray(n_target_W, float))
-    N = r_t.shape[0]
-    W = np.broadcast_to(np.asarray(weights, float), (N, N_JOINTS))
-    free = params.free
-    nf = len(free)
-    nv = nf + 1
-    q_ref = params.q_ref
-    h0 = float(model.r_hip_B[2])
-    e1, e2 = perp_basis_batch(nt)
-    lo = np.append(params.lower[free], params.hip_lower)
-    hi = np.append(params.upper[free], params.hip_upper)
-    hipw = params.hip_weight if params.hip_mode == "free" else 0.0
-    x = np.empty((N, nv))
-    x[:, :-1] = np.broadcast_to(np.asarray(x0_q, float), (N, N_JOINTS))[:, free]
-    x[:, -1] = np.broadcast_to(np.asarray(x0_h, float), (N,))
-    x = np.clip(x, lo, hi)
-    fixed_h = params.hip_mode != "free"
-    if fixed_h:
-        x[:, -1] = h0
-    act_lo = np.abs(x - lo) <= params.tol_active
-    act_hi = (np.abs(x - hi) <= params.tol_active) & ~act_lo
-    if fixed_h:
-        act_lo[:, -1] = True
-    Wf = np.concatenate([W[:, free], np.full((N, 1), hipw)], axis=1)
-    lam = np.zeros((N, 5))
-    done = np.zeros(N, bool)
-    its = np.zeros(N, int)
-    eps = IK_HESSIAN_STEP
-    xref = np.append(q_ref[free], h0)
-    for it in range(IK_MAX_ITER):
-        todo = np.flatnonzero(~done)
-        if todo.size == 0:
-            break
-        xs, ls = x[todo], lam[todo]
-        args = (model, params)
-        c, J, _ = _ik_eval(*args, xs, q_ref, r_t[todo], e1[todo], e2[todo], free, h0)
-        g = 2.0 * Wf[todo] * (xs - xref)
-        H = np.zeros((todo.size, nv, nv))
-        H[:, np.arange(nv), np.arange(nv)] = 2.0 * Wf[todo]
-        for j in range(nf):  # constraints are linear in h: only the joint directions
-            xp, xm = xs.copy(), xs.copy()
-            xp[:, j] += eps
-            xm[:, j] -= eps
-            Jp = _ik_eval(*args, xp, q_ref, r_t[todo], e1[todo], e2[todo], free, h0)[1]
-            Jm = _ik_eval(*args, xm, q_ref, r_t[todo], e1[todo], e2[todo], free, h0)[1]
-            H[:, :, j] += np.einsum("nk,nkv->nv", ls, (Jp - Jm) / (2.0 * eps))
-        H = 0.5 * (H + np.swapaxes(H, 1, 2))
-        act = act_lo[todo] | act_hi[todo]
-        K = np.zeros((todo.size, nv + 5, nv + 5))
-        K[:, :nv, :nv] = H
-        K[:, :nv, nv:] = np.swapaxes(J, 1, 2)
-        K[:, nv:, :nv] = J
-        rhs = np.concatenate([-g, -c], axis=1)
-        # an active variable stays on its bound: its stationarity row becomes dx_i = 0
-        ai, aj = np.nonzero(act)
-        K[ai, aj, :] = 0.0
-        K[ai, aj, aj] = 1.0
-        rhs[ai, aj] = 0.0
-        try:
-            sol = np.linalg.solve(K, rhs[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            sol = np.full_like(rhs, np.nan)
-        dx, lam_new = sol[:, :nv], sol[:, nv:]
-        bad = ~np.all(np.isfinite(sol), axis=1)
-        dx[bad] = 0.0
-        xn = xs + dx
-        # bounds: put a leaving variable on its bound
-        below, above = (xn < lo) & ~act, (xn > hi) & ~act
-        xn = np.clip(xn, lo, hi)
-        al, ah = act_lo[todo] | below, act_hi[todo] | above
-        # multipliers of the active bounds: z = grad f + J^T lambda (>= 0 on a lower, <= 0 on an upper)
-        z = g + np.einsum("nkv,nk->nv", J, lam_new)
-        small = np.max(np.abs(dx), axis=1) <= IK_STEP_TOL
-        wrong = (al & (z < -IK_MULTIPLIER_TOL)) | (ah & (z > IK_MULTIPLIER_TOL))
-        if fixed_h:
-            wrong[:, -1] = False
-        release = small & wrong.any(axis=1)
-        for r in np.flatnonzero(release):  # release the worst bound of each sample
-            score = np.where(al[r], -z[r], 0.0) + np.where(ah[r], z[r], 0.0)
-            score[~wrong[r]] = -np.inf
-            k = int(np.argmax(score))
-            al[r, k] = ah[r, k] = False
-        x[todo], lam[todo] = xn, lam_new
-        act_lo[todo], act_hi[todo] = al, ah
-        its[todo] = it + 1
-        cn = _ik_eval(model, params, xn, q_ref, r_t[todo], e1[todo], e2[todo], free, h0)[0]
-        pe = np.linalg.norm(cn[:, :3], axis=1)
-        ok = small & ~release & ~bad & ~below.any(1) & ~above.any(1) & (pe <= params.tol_position)
-        ok &= np.max(np.abs(cn[:, 3:]), axis=1) <= math.sqrt(2.0 * params.tol_normal)
-        done[todo[ok]] = True
-    q = np.broadcast_to(q_ref, (N, N_JOINTS)).copy()
-    q[:, free] = x[:, :-1]
-    h = x[:, -1].copy()
-    s = forward_kinematics(model, q)
-    r = s.r_head_W.copy()
-    r[:, 2] += h - h0
-    pe = np.linalg.norm(r - r_t, axis=1)
-    ne = 1.0 - np.sum(s.n_rkt_W * nt, axis=1)
-    conv = done & (pe <= params.tol_position) & (ne <= params.tol_normal)
-    fb = np.zeros(N, bool)
-    if fallback:
-        for i in np.flatnonzero(~conv):
-            p_i = dataclasses.replace(params, weights=np.asarray(W[i]))
-            res = ik.solve_impact_posture(model, r_t[i], nt[i], p_i)
-            q[i], h[i], pe[i], ne[i] = res.q, res.hip_height, res.position_error, res.normal_error
-            fb[i] = True
-    return BatchIK(q=q, hip_height=h, converged=conv, fallback=fb, iterations=its, position_error=pe,
-                   normal_error=ne)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -609,7 +404,8 @@ def run_batch(ctx: Context, X: dict, *, ik_fallback: bool = True) -> dict:
         V = rk.v_racket_W + ((lam / (1.0 + X["e_A"]) - lam / (1.0 + e0)))[:, None] * rk.n_face_W
         nf = rk.n_face_W
         r_B = to_body(ctx.model, r0)
-        sol = solve_ik_batch(ctx.model, r_B, nf, ikp, W, ctx.nominal_q[s], ctx.nominal_h[s], fallback=ik_fallback)
+        sol = ik.solve_impact_postures(ctx.model, r_B, nf, ikp, ctx.nominal_q[s], ctx.nominal_h[s], weights=W,
+                                       fallback=ik_fallback)
         st = forward_kinematics(ctx.model, sol.q)
         J = head_jacobian(ctx.model, st)
         T = X["T"]
@@ -691,5 +487,5 @@ def table1_rms(ctx: Context, out: dict) -> dict:
 
 
 __all__ = ["BATCH_LAWS", "INPUTS", "Context", "context", "nominal_inputs", "run_one", "run_batch",
-           "solve_ik_batch", "law_coefficients", "evaluate_law", "results_for_ledger",
-           "table1_rms", "ServeOutputs", "BatchIK", "ServelibError", "SolverError"]
+           "law_coefficients", "evaluate_law", "results_for_ledger",
+           "table1_rms", "ServeOutputs", "ServelibError", "SolverError"]

@@ -956,3 +956,203 @@ def _unit_vec(v):
     if n == 0:
         raise InputError("direction must be a non-zero vector (|v| > 0), got (0, 0, 0)")
     return v / n
+
+
+# ---- N impact postures at once: Newton on the KKT conditions, SLSQP as the fallback ----------------
+#: Newton iterations of :func:`solve_impact_postures` before a posture goes to the fallback.
+NEWTON_MAX_ITERATIONS = 40
+#: A bound multiplier of the wrong sign by more than this (cost units per rad or m) releases the
+#: bound in :func:`solve_impact_postures`' active set.
+NEWTON_MULTIPLIER_TOLERANCE = 1e-10
+
+
+@dataclass(frozen=True)
+class ImpactPostures:
+    """Result of :func:`solve_impact_postures` for N postures.
+
+    ``q`` (N, n_joints) rad; ``hip_height`` (N,) m; ``converged`` (N,) bool (Newton met the
+    tolerances of ``data/ik.toml`` with a consistent active set); ``fallback`` (N,) bool (solved by
+    :func:`solve_impact_posture` instead); ``iterations`` (N,) Newton iterations;
+    ``position_error`` m and ``normal_error`` (1 - n.n_target) (N,).
+    """
+
+    q: np.ndarray
+    hip_height: np.ndarray
+    converged: np.ndarray
+    fallback: np.ndarray
+    iterations: np.ndarray
+    position_error: np.ndarray
+    normal_error: np.ndarray
+
+
+def _constraints_batch(model, x, q_ref, r_t, e1, e2, free, h0):
+    """Equality constraints ``c`` (N, 5) of the IK (as :meth:`_Problem.eq`) and their analytic
+    Jacobian (N, 5, nf + 1) at ``x = (q_free, h)`` (N, nf + 1)."""
+    n = x.shape[0]
+    q = np.broadcast_to(q_ref, (n, q_ref.size)).copy()
+    q[:, free] = x[:, :-1]
+    s = forward_kinematics(model, q)
+    r = s.r_head_W.copy()
+    r[:, 2] += x[:, -1] - h0
+    nr = s.n_rkt_W
+    Jv = head_jacobian(model, s)[:, :, free]
+    Jn = np.swapaxes(np.cross(s.axis_W, nr[:, None, :]), 1, 2)[:, :, free]
+    c = np.concatenate([r - r_t, np.sum(nr * e1, -1)[:, None], np.sum(nr * e2, -1)[:, None]], axis=1)
+    J = np.zeros((n, 5, len(free) + 1))
+    J[:, :3, :-1] = Jv
+    J[:, 2, -1] = 1.0
+    J[:, 3, :-1] = np.einsum("ni,nij->nj", e1, Jn)
+    J[:, 4, :-1] = np.einsum("ni,nij->nj", e2, Jn)
+    return c, J
+
+
+def solve_impact_postures(model: ChainModel, r_target_B, n_target_W, params: IKParams, x0_q, x0_h,
+                          weights=None, fallback: bool = True) -> ImpactPostures:
+    """Impact postures of N targets at once: the IK problem of :func:`solve_impact_posture`.
+
+    Minimise ``sum_i w_i (theta_i - theta_ref,i)^2 + w_h (h - h_0)^2`` over the free joints and the
+    hip height ``h``, subject to ``r_head(q) + (h - h_0) e_z = r_target`` (Eq. 10), ``n_rkt . e1 =
+    n_rkt . e2 = 0`` (Eq. 9; ``e1, e2`` complete ``n_target``) and the joint and hip ranges.
+
+    Method: Newton's method on the KKT conditions (the linear system of :func:`polish_kkt`: exact
+    constraint Jacobians, constraint Hessians by central differences of them with step
+    :data:`POLISH_HESSIAN_STEP`), every posture one matrix of a batched ``numpy.linalg.solve``, with a
+    primal-dual active set on the bounds: a free variable that would leave its range is put on it,
+    an active bound whose multiplier has the wrong sign (by more than
+    :data:`NEWTON_MULTIPLIER_TOLERANCE`) is released. Converged: constraint residuals within
+    ``params.tol_position`` / ``tol_normal``, a Newton step below :data:`POLISH_STEP_TOLERANCE` and
+    every bound multiplier of the right sign, within :data:`NEWTON_MAX_ITERATIONS`. Newton finds
+    the KKT point near its start, so the start should be a solved posture of a nearby target (the
+    Sobol' study starts every sample at its serve's nominal posture). With ``fallback`` the
+    others are solved one by one by :func:`solve_impact_posture` (multistart SLSQP, KKT polish).
+
+    Parameters
+    ----------
+    model : ChainModel
+    r_target_B : (N, 3) m, body frame; n_target_W : (N, 3) unit.
+    params : IKParams
+        Ranges, fixed joints, hip settings and tolerances.
+    x0_q : (N, n_joints) or (n_joints,) rad; x0_h : (N,) or float, m
+        Starting postures and hip heights.
+    weights : (N, n_joints) or (n_joints,), optional
+        Cost weights per posture (1/rad^2); default ``params.weights``.
+
+    Returns
+    -------
+    ImpactPostures
+    """
+    if model.convention != params.convention:
+        raise InputError(f"params.convention ({params.convention!r}) must equal the model's "
+                         f"({model.convention!r}): the joint limits depend on the axes")
+    r_t = np.atleast_2d(as_finite_array("r_target_B", r_target_B))
+    nt = np.atleast_2d(as_finite_array("n_target_W", n_target_W))
+    if r_t.shape[1:] != (3,) or nt.shape != r_t.shape:
+        raise InputError(f"r_target_B and n_target_W must have shape (N, 3), got {r_t.shape} and {nt.shape}")
+    if np.any(np.abs(np.linalg.norm(nt, axis=1) - 1.0) > UNIT_TOL):
+        raise InputError(f"n_target_W must be unit vectors (| |n| - 1 | <= {UNIT_TOL:g})")
+    N, NJ = r_t.shape[0], model.n_joints
+    W = np.broadcast_to(np.asarray(params.weights if weights is None else weights, float), (N, NJ))
+    free = params.free
+    nf = len(free)
+    nv = nf + 1
+    q_ref = params.q_ref
+    h0 = float(model.r_hip_B[2])
+    e1, e2 = perp_basis(nt)
+    lo = np.append(params.lower[free], params.hip_lower)
+    hi = np.append(params.upper[free], params.hip_upper)
+    hipw = params.hip_weight if params.hip_mode == "free" else 0.0
+    x = np.empty((N, nv))
+    x[:, :-1] = np.broadcast_to(np.asarray(x0_q, float), (N, NJ))[:, free]
+    x[:, -1] = np.broadcast_to(np.asarray(x0_h, float), (N,))
+    x = np.clip(x, lo, hi)
+    fixed_h = params.hip_mode != "free"
+    if fixed_h:
+        x[:, -1] = h0
+    act_lo = np.abs(x - lo) <= params.tol_active
+    act_hi = (np.abs(x - hi) <= params.tol_active) & ~act_lo
+    if fixed_h:
+        act_lo[:, -1] = True
+    Wf = np.concatenate([W[:, free], np.full((N, 1), hipw)], axis=1)
+    lam = np.zeros((N, 5))
+    done = np.zeros(N, bool)
+    its = np.zeros(N, int)
+    eps = POLISH_HESSIAN_STEP
+    xref = np.append(q_ref[free], h0)
+    for it in range(NEWTON_MAX_ITERATIONS):
+        todo = np.flatnonzero(~done)
+        if todo.size == 0:
+            break
+        xs, ls = x[todo], lam[todo]
+        args = (q_ref, r_t[todo], e1[todo], e2[todo], free, h0)
+        c, J = _constraints_batch(model, xs, *args)
+        g = 2.0 * Wf[todo] * (xs - xref)
+        H = np.zeros((todo.size, nv, nv))
+        H[:, np.arange(nv), np.arange(nv)] = 2.0 * Wf[todo]
+        for j in range(nf):  # constraints are linear in h: only the joint directions
+            xp, xm = xs.copy(), xs.copy()
+            xp[:, j] += eps
+            xm[:, j] -= eps
+            Jp = _constraints_batch(model, xp, *args)[1]
+            Jm = _constraints_batch(model, xm, *args)[1]
+            H[:, :, j] += np.einsum("nk,nkv->nv", ls, (Jp - Jm) / (2.0 * eps))
+        H = 0.5 * (H + np.swapaxes(H, 1, 2))
+        act = act_lo[todo] | act_hi[todo]
+        K = np.zeros((todo.size, nv + 5, nv + 5))
+        K[:, :nv, :nv] = H
+        K[:, :nv, nv:] = np.swapaxes(J, 1, 2)
+        K[:, nv:, :nv] = J
+        rhs = np.concatenate([-g, -c], axis=1)
+        # an active variable stays on its bound: its stationarity row becomes dx_i = 0
+        ai, aj = np.nonzero(act)
+        K[ai, aj, :] = 0.0
+        K[ai, aj, aj] = 1.0
+        rhs[ai, aj] = 0.0
+        try:
+            sol = np.linalg.solve(K, rhs[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            sol = np.full_like(rhs, np.nan)
+        dx, lam_new = sol[:, :nv], sol[:, nv:]
+        bad = ~np.all(np.isfinite(sol), axis=1)
+        dx[bad] = 0.0
+        xn = xs + dx
+        # bounds: put a leaving variable on its bound
+        below, above = (xn < lo) & ~act, (xn > hi) & ~act
+        xn = np.clip(xn, lo, hi)
+        al, ah = act_lo[todo] | below, act_hi[todo] | above
+        # multipliers of the active bounds: z = grad f + J^T lambda (>= 0 on a lower, <= 0 on an upper)
+        z = g + np.einsum("nkv,nk->nv", J, lam_new)
+        small = np.max(np.abs(dx), axis=1) <= POLISH_STEP_TOLERANCE
+        wrong = (al & (z < -NEWTON_MULTIPLIER_TOLERANCE)) | (ah & (z > NEWTON_MULTIPLIER_TOLERANCE))
+        if fixed_h:
+            wrong[:, -1] = False
+        release = small & wrong.any(axis=1)
+        for r in np.flatnonzero(release):  # release the worst bound of each posture
+            score = np.where(al[r], -z[r], 0.0) + np.where(ah[r], z[r], 0.0)
+            score[~wrong[r]] = -np.inf
+            k = int(np.argmax(score))
+            al[r, k] = ah[r, k] = False
+        x[todo], lam[todo] = xn, lam_new
+        act_lo[todo], act_hi[todo] = al, ah
+        its[todo] = it + 1
+        cn = _constraints_batch(model, xn, *args)[0]
+        pe = np.linalg.norm(cn[:, :3], axis=1)
+        ok = small & ~release & ~bad & ~below.any(1) & ~above.any(1) & (pe <= params.tol_position)
+        ok &= np.max(np.abs(cn[:, 3:]), axis=1) <= np.sqrt(2.0 * params.tol_normal)
+        done[todo[ok]] = True
+    q = np.broadcast_to(q_ref, (N, NJ)).copy()
+    q[:, free] = x[:, :-1]
+    h = x[:, -1].copy()
+    s = forward_kinematics(model, q)
+    r = s.r_head_W.copy()
+    r[:, 2] += h - h0
+    pe = np.linalg.norm(r - r_t, axis=1)
+    ne = 1.0 - np.sum(s.n_rkt_W * nt, axis=1)
+    conv = done & (pe <= params.tol_position) & (ne <= params.tol_normal)
+    fb = np.zeros(N, bool)
+    if fallback:
+        for i in np.flatnonzero(~conv):
+            res = solve_impact_posture(model, r_t[i], nt[i], dataclasses.replace(params, weights=np.asarray(W[i])))
+            q[i], h[i], pe[i], ne[i] = res.q, res.hip_height, res.position_error, res.normal_error
+            fb[i] = True
+    return ImpactPostures(q=q, hip_height=h, converged=conv, fallback=fb, iterations=its, position_error=pe,
+                          normal_error=ne)

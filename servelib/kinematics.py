@@ -340,12 +340,13 @@ def _unit(v, fname, key):
 
 
 def perp_basis(n) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors ``(e1, e2)`` completing the unit vector ``n`` (3,) to a right-handed
-    orthonormal basis ``(n, e1, e2)``: ``e1 = n x a / |n x a|`` with ``a`` the coordinate axis least
-    aligned with ``n``, ``e2 = n x e1``."""
-    a = np.eye(3)[np.argmin(np.abs(n))]
+    """Two unit vectors ``(e1, e2)`` completing the unit vector ``n`` (3,) (or each of (N, 3)) to a
+    right-handed orthonormal basis ``(n, e1, e2)``: ``e1 = n x a / |n x a|`` with ``a`` the
+    coordinate axis least aligned with ``n``, ``e2 = n x e1``."""
+    n = np.asarray(n, dtype=float)
+    a = np.eye(3)[np.argmin(np.abs(n), axis=-1)]
     e1 = np.cross(n, a)
-    e1 /= np.linalg.norm(e1)
+    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
     return e1, np.cross(n, e1)
 
 

@@ -102,8 +102,8 @@ def test_batched_ik_recovers_reference_posture():
     res = []
     for i in range(20):
         pi = dataclasses.replace(p, q_ref=q[i])
-        b = batch.solve_ik_batch(ctx.model, s.r_head_W[i:i + 1], s.n_rkt_W[i:i + 1], pi, p.weights,
-                                 ctx.nominal_q["flat"], h0, fallback=False)
+        b = ik.solve_impact_postures(ctx.model, s.r_head_W[i:i + 1], s.n_rkt_W[i:i + 1], pi,
+                                     ctx.nominal_q["flat"], h0, fallback=False)
         res.append((b.converged[0], float(np.max(np.abs(b.q[0] - q[i]))), abs(b.hip_height[0] - h0)))
     assert all(c for c, _, _ in res)
     assert max(d for _, d, _ in res) < 1e-9 and max(h for _, _, h in res) < 1e-9
@@ -141,7 +141,7 @@ def test_ik_fallback_is_the_per_serve_solver(monkeypatch):
     iteration allowed, every posture is the per-serve solver's, flagged as a fallback."""
     ctx = batch.context("physics", "paper")
     X = _samples("physics", 3, 9)
-    monkeypatch.setattr(batch, "IK_MAX_ITER", 0)
+    monkeypatch.setattr(ik, "NEWTON_MAX_ITERATIONS", 0)
     B = batch.run_batch(ctx, X)
     for i in range(3):
         ref = batch.run_one(ctx, {k: X[k][i] for k in batch.INPUTS})

@@ -205,3 +205,73 @@ def test_solve_aim_batch_lands_on_the_target_by_the_reference(n):
         assert np.linalg.norm(ref.landing_point[:2] - aim) < a.aim_tolerance + 3.5e-6
         one = solve_aim(r0[i], 50.0, w0[i], aim, "robinson2018", aero=ai)
         assert np.linalg.norm(one.launch_velocity - v[i]) < 1e-5
+
+
+# ---- impact-posture IK ------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ik_case():
+    """The chain, the IK inputs and the flat serve's impact posture by the per-serve solver."""
+    from servelib import ik
+    from servelib.kinematics import ChainModel, forward_kinematics
+
+    model = ChainModel.from_data()
+    p = ik.IKParams.from_data()
+    q = np.clip(p.q_ref + np.deg2rad([5, -8, 20, 10, -15, 30, 40, 10, 5, 3, 0, 0]), p.lower, p.upper)
+    s = forward_kinematics(model, q)
+    nominal = ik.solve_impact_posture(model, s.r_head_W, s.n_rkt_W, p)
+    return model, p, nominal
+
+
+def _targets(nominal, n, seed):
+    """``n`` targets near the nominal one: the head moved by up to 3 cm, the normal tilted ~2 deg."""
+    rng = np.random.default_rng(seed)
+    r = nominal.r_target_B + rng.uniform(-0.03, 0.03, (n, 3))
+    nt = nominal.n_target_W + rng.normal(0.0, 0.03, (n, 3))
+    return r, nt / np.linalg.norm(nt, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("n", [1, 5])
+def test_batched_ik_finds_the_multistart_slsqp_posture(ik_case, n):
+    """Newton from one posture broadcast to N targets (and the sample's weights) reaches the posture
+    the per-serve multistart SLSQP + KKT polish finds from its own starts, within 1e-8 rad."""
+    import dataclasses
+
+    from servelib import ik
+
+    model, p, nominal = ik_case
+    r, nt = _targets(nominal, n, seed=n)
+    W = np.broadcast_to(p.weights, (n, 12)).copy()
+    W[:, :3] *= np.linspace(0.5, 2.0, n)[:, None]
+    out = ik.solve_impact_postures(model, r, nt, p, nominal.q, nominal.hip_height, weights=W, fallback=False)
+    assert out.converged.all() and not out.fallback.any()
+    assert np.all(out.position_error <= p.tol_position) and np.all(out.normal_error <= p.tol_normal)
+    for i in range(n):
+        ref = ik.solve_impact_posture(model, r[i], nt[i], dataclasses.replace(p, weights=W[i]))
+        assert np.max(np.abs(out.q[i] - ref.q)) < 1e-8
+        assert abs(out.hip_height[i] - ref.hip_height) < 1e-8
+
+
+def test_batched_ik_falls_back_to_slsqp(ik_case, monkeypatch):
+    """With no Newton iteration allowed nothing converges: every posture is the per-serve solver's."""
+    from servelib import ik
+
+    model, p, nominal = ik_case
+    r, nt = _targets(nominal, 2, seed=11)
+    monkeypatch.setattr(ik, "NEWTON_MAX_ITERATIONS", 0)
+    out = ik.solve_impact_postures(model, r, nt, p, nominal.q, nominal.hip_height)
+    assert out.fallback.all() and not out.converged.any()
+    for i in range(2):
+        ref = ik.solve_impact_posture(model, r[i], nt[i], p)
+        assert np.array_equal(out.q[i], ref.q)
+
+
+def test_batched_ik_bad_targets_raise(ik_case):
+    from servelib import ik
+
+    model, p, nominal = ik_case
+    with pytest.raises(ValueError, match="unit"):
+        ik.solve_impact_postures(model, nominal.r_target_B[None], 2.0 * nominal.n_target_W[None], p,
+                                 nominal.q, nominal.hip_height)
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        ik.solve_impact_postures(model, nominal.r_target_B[None], np.ones((2, 3)) / np.sqrt(3), p,
+                                 nominal.q, nominal.hip_height)
