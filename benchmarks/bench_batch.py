@@ -1,13 +1,15 @@
-"""Throughput of servelib.batch against the per-serve loop, Dask scaling, memory per chunk, and the
+"""Throughput of servelib.batch one sample at a time and batched, Dask scaling, memory per chunk, and the
 cost of a Sobol' study, in one run.
 
 A "serve" is one (sample, serve) pair: a sample of the inputs of data/uncertainty.toml evaluated for
 the flat, slice and kick serves is three serves. Prints
 
-1. (wall-clock and CPU-time rates: on a shared machine the CPU time is the one-core figure) the per-serve loop (:func:`servelib.batch.run_one`: SLSQP IK, laws.plan, inverse dynamics per
-   serve) and the batched path (:func:`servelib.batch.run_batch`) on ``--serves`` serves, for both
-   modes and both closed-form laws, in serves/s, and their ratio (the loop is the reference, 1x);
-   with the stage split of the batched path (ball and aim / rest);
+1. (wall-clock and CPU-time rates: on a shared machine the CPU time is the one-core figure) one
+   sample at a time (:func:`servelib.batch.run_batch` with N = 1, ``--loop-samples`` of them: the
+   cost of one serve through the same functions) and the batched path (``run_batch`` on chunks of
+   ``study.chunk`` samples) on ``--serves`` serves, for both modes and both closed-form laws, in
+   serves/s, and their ratio (one at a time is the reference, 1x); with the stage split of the
+   batched path (ball and aim / rest);
 2. Dask: the batched path (peak torques only) on ``--dask-serves`` serves on a LocalCluster of 1
    and of 2 worker processes (127.0.0.1, no dashboard), and the ratio 2 workers / 1 worker; the
    machine's load average before each run (the machine is shared: read the ratio with it);
@@ -45,7 +47,7 @@ def load() -> str:
 def loop_rate(ctx, X, k):
     t0, c0 = time.perf_counter(), time.process_time()
     for i in range(k):
-        batch.run_one(ctx, {key: X[key][i] for key in batch.INPUTS})
+        batch.run_batch(ctx, {key: X[key][i:i + 1] for key in batch.INPUTS})
     return 3 * k / (time.perf_counter() - t0), 3 * k / (time.process_time() - c0)
 
 
@@ -95,15 +97,15 @@ def main():
     args = ap.parse_args()
     chunk = sa.study_settings()["chunk"]
     print(f"[{load()}]")
-    print("1. per-serve loop vs batched (serves/s; ratio to the loop)")
+    print("1. one sample at a time vs batched (serves/s; ratio to one at a time)")
     for mode in batch.MODES:
         for law in batch.BATCH_LAWS:
             ctx = batch.context(mode, law)
             X = samples(mode, max(args.serves // 3, args.loop_samples))
             lr, lc = loop_rate(ctx, X, args.loop_samples)
             br, bc, ball_share = batch_rate(ctx, X, chunk)
-            print(f"   {mode:8s} {law:9s} wall: loop {lr:7.1f}/s batched {br:7.1f}/s ratio {br / lr:5.1f}x | "
-                  f"CPU time: loop {lc:7.1f}/s batched {bc:7.1f}/s ratio {bc / lc:5.1f}x "
+            print(f"   {mode:8s} {law:9s} wall: one {lr:7.1f}/s batched {br:7.1f}/s ratio {br / lr:5.1f}x | "
+                  f"CPU time: one {lc:7.1f}/s batched {bc:7.1f}/s ratio {bc / lc:5.1f}x "
                   f"(ball+aim stage {100 * ball_share:.0f}% of batched CPU) [{load()}]")
     print(f"2. Dask on {args.dask_serves} serves, {args.dask_mode} mode, law paper (peak torques only)")
     X = samples(args.dask_mode, args.dask_serves // 3, seed=1)

@@ -2,9 +2,9 @@
 
 A *sample* is one value of every uncertain input of ``data/uncertainty.toml`` (drag, lift, contact
 height, spin, e_A, mu, T, theta^(I), arm mass, IK trunk weight), applied to the flat, slice and kick
-serves of one mode. :func:`run_batch` evaluates N samples with arrays on the leading axis;
-:func:`run_one` evaluates one sample with the library's per-serve functions (the reference the
-batched path is tested against). Both return the same :class:`SampleOutputs` fields.
+serves of one mode. :func:`run_batch` evaluates N samples (N = 1 for one) with arrays on the leading
+axis, each stage by the library's batched function (the tests check those against independent
+references), and returns :class:`ServeOutputs` per serve.
 
 Stages of the batched path:
 
@@ -49,7 +49,7 @@ from servelib.court import CourtParams, judge_serve
 from servelib.errors import InputError, ServelibError, SolverError
 from servelib.impact import ImpactParams, racket_from_ball
 from servelib.kinematics import N_JOINTS, ChainModel, forward_kinematics, head_jacobian, to_body
-from servelib.laws.min_jerk import quintic_kkt
+from servelib.laws.min_jerk import quintic_kkt, quintic_values
 from servelib.params import data_dir, load
 
 SERVES = aero.SERVES
@@ -214,24 +214,15 @@ def law_coefficients(law, J, delta, v, T, free):
 
 
 def evaluate_law(law, qI, coeffs, T, s):
-    """``q, qd, qdd`` (N, M, 12) at normalised times ``s`` (M,) of N closed-form swings."""
-    S = s[None, :, None]
-    Tn = T[:, None, None]
+    """``q, qd, qdd`` (N, M, 12) at normalised times ``s`` (M,) of N closed-form swings
+    (:func:`servelib.trajectory.cubic_values`, :func:`servelib.laws.min_jerk.quintic_values`)."""
     if law == "paper":
-        c1, c2, c3 = (c[:, None, :] for c in coeffs)
-        q = qI[:, None, :] + c1 * S + c2 * S**2 + c3 * S**3
-        qd = (c1 + 2.0 * c2 * S + 3.0 * c3 * S**2) / Tn
-        qdd = (2.0 * c2 + 6.0 * c3 * S) / Tn**2
-        return q, qd, qdd
-    b3, b4, b5 = (coeffs[:, None, :, k] for k in range(3))
-    q = qI[:, None, :] + b3 * S**3 + b4 * S**4 + b5 * S**5
-    qd = (3 * b3 * S**2 + 4 * b4 * S**3 + 5 * b5 * S**4) / Tn
-    qdd = (6 * b3 * S + 12 * b4 * S**2 + 20 * b5 * S**3) / Tn**2
-    return q, qd, qdd
+        return trajectory.cubic_values(qI, *coeffs, T, s)
+    return quintic_values(qI, coeffs, T, s)
 
 
 # --------------------------------------------------------------------------------------------------
-# One sample, per serve (the reference), and N samples, batched
+# N samples
 # --------------------------------------------------------------------------------------------------
 @dataclass
 class ServeOutputs:
@@ -299,55 +290,6 @@ def _weights(ctx, lw):
     return W
 
 
-def run_one(ctx: Context, x: dict, postures: dict | None = None) -> dict:
-    """One sample through the per-serve functions of the library: ``{serve: ServeOutputs}`` (N = 1).
-
-    ``postures``: optional ``{serve: (q (12,) rad, hip height m)}`` replacing the IK stage (to
-    compare the later stages on one posture).
-
-    Ball: :func:`~servelib.aero.aim.solve_aim` (physics) and ``fly(method="fast")``; impact:
-    :func:`~servelib.impact.racket_from_ball` with the sample's e_A and mu; IK:
-    :func:`servelib.ik.solve_impact_posture` (multistart SLSQP); law: :func:`servelib.laws.plan` at
-    the sample's T; torques: :func:`servelib.dynamics.inverse_dynamics` with the scaled arm.
-    """
-    X, n = _check_samples({k: [v] for k, v in x.items()})
-    if n != 1:
-        raise InputError("run_one takes one sample")
-    x = {k: float(v[0]) for k, v in X.items()}
-    ip = dataclasses.replace(ctx.impact, apparent_cor=x["e_A"], mu=x["mu"])
-    ikp = dataclasses.replace(ctx.ikp, weights=_weights(ctx, [x["ik_torso_weight_log10"]])[0])
-    qI = _q_initial(ctx, x["theta_I_3"], x["theta_I_6"])[0]
-    body = scaled_body(ctx.body, x["arm_mass_scale"])
-    s_grid = np.linspace(0.0, 1.0, ctx.samples)
-    out = {}
-    for s in SERVES:
-        r0, v, w, aa = _launch_one(ctx.mode, s, x, ctx.aero, ctx.ball, ctx.specs, ctx.fit_point)
-        fl, jd = _flight_one(ctx, r0, v, w, aa)
-        rk = racket_from_ball(v, w, ip)
-        if postures is None:
-            res = ik.solve_impact_posture(ctx.model, to_body(ctx.model, r0), rk.n_face_W, ikp)
-            qF, hF, dot = res.q, res.hip_height, res.dot
-        else:
-            qF, hF = np.asarray(postures[s][0], float), float(postures[s][1])
-            dot = float(forward_kinematics(ctx.model, qF).n_rkt_W @ rk.n_face_W)
-        m = ik.model_at_hip(ctx.model, hF)
-        lr = laws.plan(ctx.law, m, qI, qF, rk.v_racket_W, T=x["T"], settings=ctx.settings, traj=ctx.tp)
-        t = s_grid * lr.T
-        q, qd, qdd = lr.evaluate(t)
-        tq = dynamics.inverse_dynamics(m, body, q, qd, qdd)
-        out[s] = ServeOutputs(
-            launch_velocity=v[None], spin=w[None], landing_point=fl.landing_point[None],
-            bounce_point=fl.bounce_point[None], legal=np.array([jd.legal]),
-            net_clearance=np.array([np.nan if fl.net is None else fl.net.clearance]),
-            v_racket=rk.v_racket_W[None], n_face=rk.n_face_W[None],
-            angle_normal_racket_deg=np.array([rk.angle_normal_racket_deg]),
-            angle_normal_ball_deg=np.array([rk.angle_normal_ball_deg]), q_final=qF[None],
-            hip_height=np.array([hF]), normal_dot=np.array([dot]), ik_fallback=np.array([postures is None]),
-            T=np.array([lr.T]), t=t[None], q=q[None], qd=qd[None], qdd=qdd[None], tau=tq.tau[None],
-            tau_in=tq.tau_in[None], tau_g=tq.tau_g[None])
-    return out
-
-
 def _ball_batch(ctx, X, n):
     """Launches, flights and judgements of N samples for every serve (court frame)."""
     out = {}
@@ -393,15 +335,11 @@ def run_batch(ctx: Context, X: dict, *, ik_fallback: bool = True) -> dict:
     W = _weights(ctx, X["ik_torso_weight_log10"])
     qI = _q_initial(ctx, X["theta_I_3"], X["theta_I_6"])
     s_grid = np.linspace(0.0, 1.0, ctx.samples)
-    M = ctx.samples
     mscale = X["arm_mass_scale"]
     out = {}
     for s in SERVES:
         r0, v, w, land, bounce, legal, clear = ball[s]
-        rk = racket_from_ball(v, w, ctx.impact)
-        e0 = ctx.impact.apparent_cor
-        lam = (rk.v_normal - np.sum(ctx.impact.v_in_W * rk.n_face_W, -1)) * (1.0 + e0)
-        V = rk.v_racket_W + ((lam / (1.0 + X["e_A"]) - lam / (1.0 + e0)))[:, None] * rk.n_face_W
+        rk, V = racket_velocities(ctx, v, w, X["e_A"])
         nf = rk.n_face_W
         r_B = to_body(ctx.model, r0)
         sol = ik.solve_impact_postures(ctx.model, r_B, nf, ikp, ctx.nominal_q[s], ctx.nominal_h[s], weights=W,
@@ -412,22 +350,41 @@ def run_batch(ctx: Context, X: dict, *, ik_fallback: bool = True) -> dict:
         delta = sol.q - qI
         coeffs = law_coefficients(ctx.law, J, delta, V, T, ctx.tp.free)
         q, qd, qdd = evaluate_law(ctx.law, qI, coeffs, T, s_grid)
-        flat = (a.reshape(n * M, N_JOINTS) for a in (q, qd, qdd))
-        q2, qd2, qdd2 = flat
-        t1 = dynamics.inverse_dynamics(ctx.model, ctx.body, q2, qd2, qdd2)
-        t2 = dynamics.inverse_dynamics(ctx.model, ctx.body2, q2, qd2, qdd2)
-        k = np.repeat(mscale - 1.0, M)[:, None]
-        tin = t1.tau_in + k * (t2.tau_in - t1.tau_in)
-        tg = t1.tau_g + k * (t2.tau_g - t1.tau_g)
-        shape = (n, M, N_JOINTS)
+        tin, tg = arm_scaled_torques(ctx, q, qd, qdd, mscale)
         out[s] = ServeOutputs(
             launch_velocity=v, spin=w, landing_point=land, bounce_point=bounce, legal=legal, net_clearance=clear,
             v_racket=V, n_face=nf, angle_normal_racket_deg=np.degrees(_angle(nf, V)),
             angle_normal_ball_deg=np.asarray(rk.angle_normal_ball_deg), q_final=sol.q, hip_height=sol.hip_height,
             normal_dot=np.sum(st.n_rkt_W * nf, -1), ik_fallback=sol.fallback, T=T.copy(),
-            t=T[:, None] * s_grid[None, :], q=q, qd=qd, qdd=qdd, tau=(tin + tg).reshape(shape),
-            tau_in=tin.reshape(shape), tau_g=tg.reshape(shape))
+            t=T[:, None] * s_grid[None, :], q=q, qd=qd, qdd=qdd, tau=tin + tg, tau_in=tin, tau_g=tg)
     return out
+
+
+def racket_velocities(ctx: Context, v, w, e_A):
+    """``(racket, V)``: :func:`servelib.impact.racket_from_ball` of N launches ``v``, ``w`` (N, 3) at
+    the nominal e_A, and the racket velocities (N, 3) m/s at each sample's ``e_A`` (N,). The impulse
+    ``lambda`` does not depend on e_A and ``v_n = v0.n + lambda / (1 + e_A)`` (Sec. 3), so the
+    sample's velocity is the nominal one moved along the face normal."""
+    rk = racket_from_ball(v, w, ctx.impact)
+    e0 = ctx.impact.apparent_cor
+    lam = (rk.v_normal - np.sum(ctx.impact.v_in_W * rk.n_face_W, -1)) * (1.0 + e0)
+    V = rk.v_racket_W + ((lam / (1.0 + np.asarray(e_A, float)) - lam / (1.0 + e0)))[:, None] * rk.n_face_W
+    return rk, V
+
+
+def arm_scaled_torques(ctx: Context, q, qd, qdd, mass_scale):
+    """``(tau_in, tau_g)`` (N, M, 12) N m of N swings ``q, qd, qdd`` (N, M, 12) with the masses and
+    inertias of :data:`ARM_BODIES` times each sample's ``mass_scale`` (N,). Both parts are linear in
+    those masses and inertias (centres of mass kept), so :func:`servelib.dynamics.inverse_dynamics`
+    at scale 1 and 2 gives every scale: ``tau(k) = tau(1) + (k - 1) (tau(2) - tau(1))``."""
+    n, M = q.shape[:2]
+    q2, qd2, qdd2 = (np.asarray(a, float).reshape(n * M, N_JOINTS) for a in (q, qd, qdd))
+    t1 = dynamics.inverse_dynamics(ctx.model, ctx.body, q2, qd2, qdd2)
+    t2 = dynamics.inverse_dynamics(ctx.model, ctx.body2, q2, qd2, qdd2)
+    k = np.repeat(np.asarray(mass_scale, float) - 1.0, M)[:, None]
+    tin = t1.tau_in + k * (t2.tau_in - t1.tau_in)
+    tg = t1.tau_g + k * (t2.tau_g - t1.tau_g)
+    return tin.reshape(n, M, N_JOINTS), tg.reshape(n, M, N_JOINTS)
 
 
 def _angle(a, b):
@@ -486,6 +443,6 @@ def table1_rms(ctx: Context, out: dict) -> dict:
             for s, o in out.items()}
 
 
-__all__ = ["BATCH_LAWS", "INPUTS", "Context", "context", "nominal_inputs", "run_one", "run_batch",
+__all__ = ["BATCH_LAWS", "INPUTS", "Context", "context", "nominal_inputs", "run_batch", "racket_velocities", "arm_scaled_torques",
            "law_coefficients", "evaluate_law", "results_for_ledger",
            "table1_rms", "ServeOutputs", "ServelibError", "SolverError"]

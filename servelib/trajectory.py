@@ -585,12 +585,22 @@ def evaluate(traj: Trajectory, t):
     ``(q, qd, qdd)`` in rad, rad/s, rad/s^2, each of shape ``(len(t), 12)``.
     """
     t = check_times(t, traj.T, traj.extrapolation)
-    s = (t / traj.T)[:, None]
-    T = traj.T
-    q = traj.q_I + traj.c1 * s + traj.c2 * s**2 + traj.c3 * s**3
-    qd = (traj.c1 + 2.0 * traj.c2 * s + 3.0 * traj.c3 * s**2) / T
-    qdd = (2.0 * traj.c2 + 6.0 * traj.c3 * s) / T**2
-    return q, qd, qdd
+    return cubic_values(traj.q_I, traj.c1, traj.c2, traj.c3, traj.T, t / traj.T)
+
+
+def cubic_values(q_initial, c1, c2, c3, T, s):
+    """Angles, rates, accelerations of the cubic of Eq. 22 at normalised times ``s = t / T``, for
+    swings on leading axes (no validation: :func:`evaluate` and :func:`evaluate_cubic` check).
+
+    ``q_initial``, ``c1..c3``: (..., n_joints) rad; ``T``: float or (...) s; ``s``: (M,). Returns
+    ``(q, qd, qdd)`` in rad, rad/s, rad/s^2, each (..., M, n_joints): ``q = q_I + c1 s + c2 s^2 +
+    c3 s^3``, ``qd = (c1 + 2 c2 s + 3 c3 s^2) / T``, ``qdd = (2 c2 + 6 c3 s) / T^2`` (Eq. 23).
+    """
+    S = np.asarray(s, dtype=float)[:, None]
+    Tn = np.asarray(T, dtype=float)[..., None, None]
+    qI, a1, a2, a3 = (np.asarray(x, dtype=float)[..., None, :] for x in (q_initial, c1, c2, c3))
+    return (qI + a1 * S + a2 * S**2 + a3 * S**3, (a1 + 2.0 * a2 * S + 3.0 * a3 * S**2) / Tn,
+            (2.0 * a2 + 6.0 * a3 * S) / Tn**2)
 
 
 def peak_joint_speeds(traj: Trajectory) -> np.ndarray:
@@ -924,10 +934,7 @@ def evaluate_cubic(q_initial, c1, c2, c3, T, t):
     t = np.atleast_1d(as_finite_array("t", t))
     if t.ndim != 1:
         raise InputError(f"t must be a scalar or 1-D array of times in s, got shape {t.shape}")
-    a1, a2, a3 = cs
-    s = (t / T)[:, None]
-    return (qI + a1 * s + a2 * s**2 + a3 * s**3, (a1 + 2.0 * a2 * s + 3.0 * a3 * s**2) / T,
-            (2.0 * a2 + 6.0 * a3 * s) / T**2)
+    return cubic_values(qI, *cs, T, t / T)
 
 
 def acceleration_cost(c2, c3) -> float:

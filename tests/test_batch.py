@@ -1,5 +1,6 @@
-"""servelib.batch against the per-serve functions of the library on random samples of the study's
-input space (both modes, both closed-form laws), and its IK against the multistart SLSQP."""
+"""servelib.batch, the Sobol' study's pipeline of N samples: its swings against the conditions they
+must meet, its restitution and arm-mass shortcuts against the library's direct evaluations, and its
+IK start (the batched Newton) on targets of known optimum."""
 
 import dataclasses
 
@@ -7,23 +8,11 @@ import numpy as np
 import pytest
 
 from servelib import batch, ik, sensitivity
-from servelib.kinematics import forward_kinematics, to_body
+from servelib.kinematics import forward_kinematics, head_jacobian, to_body
 
 #: 4 (mode, law) cases x 17 samples x 3 serves = 204 serves.
 CASES = [(m, law) for m in batch.MODES for law in batch.BATCH_LAWS]
 PER_CASE = 17
-#: Same local optimum: impact postures within this of each other (rad); SLSQP (ftol 1e-12) is
-#: accurate to ~1e-7 rad in q, the batched Newton iteration to rounding.
-SAME_OPTIMUM = 1e-5
-#: Tolerance of "equal": |a - b| <= TOL * max(1, max|b|) per output.
-TOL = 1e-9
-#: Physics mode: the per-serve aim is Newton-polished onto the root of the landing residual, the
-#: batched one stops within data/aero.toml aim.tolerance (1e-7 m) of the target; at a ~20 m landing
-#: distance that is 5e-9 of the scale, so outputs downstream of the aim agree to 1e-8 (2x margin).
-TOL_AIM = 1e-8
-BALL_FIELDS = ("launch_velocity", "spin", "landing_point", "bounce_point", "legal", "v_racket", "n_face",
-               "angle_normal_racket_deg", "angle_normal_ball_deg")
-LATER_FIELDS = ("T", "t", "q", "qd", "qdd", "tau", "tau_in", "tau_g", "normal_dot", "q_final", "hip_height")
 
 
 def _samples(mode, n, seed):
@@ -32,61 +21,84 @@ def _samples(mode, n, seed):
     return sensitivity.to_inputs(U, d, mode)
 
 
-def _close(a, b):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    if a.shape != b.shape:
-        return np.inf
-    scale = max(1.0, float(np.nanmax(np.abs(b))) if b.size else 1.0)
-    return float(np.nanmax(np.abs(a - b)) / scale) if a.size else 0.0
-
-
-def _ik_cost_and_residual(ctx, W, q, h, r_t, n_t):
-    p = ctx.ikp
-    free = p.free
-    cost = float(np.sum(W[free] * (q - p.q_ref)[free] ** 2))
+def _ik_residuals(ctx, q, h, r_t, n_t):
     s = forward_kinematics(ctx.model, q)
     r = s.r_head_W + np.array([0.0, 0.0, h - ctx.model.r_hip_B[2]])
-    return cost, float(np.linalg.norm(r - r_t)), float(1.0 - s.n_rkt_W @ n_t)
+    return float(np.linalg.norm(r - r_t)), float(1.0 - s.n_rkt_W @ n_t)
+
+
+def _impact_point(ctx, mode, X, i):
+    if mode == "paper":
+        return ctx.fit_point
+    return np.array([ctx.aero.physics_impact_point[0], ctx.aero.physics_impact_point[1], X["contact_height"][i]])
 
 
 @pytest.mark.parametrize("mode,law", CASES)
-def test_batched_equals_per_serve(mode, law):
+def test_batched_swings_meet_their_conditions(mode, law):
+    """Every sample's swing, by conditions written out here: it starts at the sample's theta^I and
+    ends on its impact posture (Eq. pos_constraint), the racket head then moves at the racket
+    velocity (J(q^F) dq/dt(T) = v, Eq. 25), the posture puts the head on the impact point with the
+    face normal within the IK tolerances; physics mode: each ball reaches its serve's target within
+    the aim tolerance; the minimum-jerk swing starts from rest."""
     ctx = batch.context(mode, law)
     X = _samples(mode, PER_CASE, seed=hash((mode, law)) % 2**32)
     B = batch.run_batch(ctx, X)
-    same = other = 0
-    tol = TOL_AIM if mode == "physics" else TOL
-    for i in range(PER_CASE):
-        x = {k: X[k][i] for k in batch.INPUTS}
-        ref = batch.run_one(ctx, x)                       # every stage per serve, IK by SLSQP
-        post = {s: (B[s].q_final[i], B[s].hip_height[i]) for s in batch.SERVES}
-        ref_later = batch.run_one(ctx, x, postures=post)  # later stages per serve on the batched posture
-        for s in batch.SERVES:
-            b, o, o2 = B[s], ref[s], ref_later[s]
-            for f in BALL_FIELDS:  # ball and impact stages: identical inputs, so equal to 1e-9 (the aim's tolerance)
-                assert _close(getattr(b, f)[i], getattr(o, f)[0]) <= tol, (mode, law, i, s, f)
-            for f in LATER_FIELDS:  # law and dynamics on one posture: equal to 1e-9 (the aim's tolerance)
-                assert _close(getattr(b, f)[i], getattr(o2, f)[0]) <= tol, (mode, law, i, s, f)
-            dq = float(np.max(np.abs(b.q_final[i] - o.q_final[0])))
-            if dq <= SAME_OPTIMUM:
-                same += 1
-                # the same optimum: the batched posture is feasible to the tolerances and no costlier
-                W = batch._weights(ctx, [x["ik_torso_weight_log10"]])[0]
-                r_t = to_body(ctx.model, _impact_point(ctx, mode, x))
-                cb, pb, nb = _ik_cost_and_residual(ctx, W, b.q_final[i], b.hip_height[i], r_t, o.n_face[0])
-                cs, _, _ = _ik_cost_and_residual(ctx, W, o.q_final[0], o.hip_height[0], r_t, o.n_face[0])
-                assert pb <= ctx.ikp.tol_position and nb <= ctx.ikp.tol_normal
-                assert cb <= cs + 1e-9 * max(1.0, cs)
-            else:
-                other += 1
-    # most samples share the optimum of the SLSQP multistart (the rest: another local optimum)
-    assert same >= 0.8 * (same + other), (same, other)
+    qI = np.broadcast_to(ctx.tp.q_initial, (PER_CASE, 12)).copy()
+    qI[:, 2] += np.deg2rad(X["theta_I_3"])
+    qI[:, 5] += np.deg2rad(X["theta_I_6"])
+    p = ctx.ikp
+    for s, o in B.items():
+        assert np.allclose(o.q[:, 0], qI, rtol=0, atol=1e-12)
+        assert np.allclose(o.q[:, -1], o.q_final, rtol=0, atol=1e-12)
+        assert np.allclose(o.t[:, -1], X["T"], rtol=1e-15)
+        st = forward_kinematics(ctx.model, o.q_final)
+        v_T = np.einsum("nij,nj->ni", head_jacobian(ctx.model, st), o.qd[:, -1])
+        assert np.max(np.abs(v_T - o.v_racket)) <= 1e-9 * np.max(np.abs(o.v_racket))
+        for i in range(PER_CASE):
+            pe, ne = _ik_residuals(ctx, o.q_final[i], o.hip_height[i],
+                                   to_body(ctx.model, _impact_point(ctx, mode, X, i)), o.n_face[i])
+            assert pe <= p.tol_position and ne <= p.tol_normal
+        if law == "min_jerk":
+            assert np.max(np.abs(o.qd[:, 0])) < 1e-12 and np.max(np.abs(o.qdd[:, 0])) < 1e-9
+        if mode == "physics":
+            hit = o.bounce_point if ctx.aero.physics_aim_at == "bounce" else o.landing_point
+            target = np.asarray(ctx.specs[s].target, float)[:2]
+            assert np.max(np.linalg.norm(hit[:, :2] - target, axis=1)) <= ctx.aero.aim_tolerance
 
 
-def _impact_point(ctx, mode, x):
-    if mode == "paper":
-        return ctx.fit_point
-    return np.array([ctx.aero.physics_impact_point[0], ctx.aero.physics_impact_point[1], x["contact_height"]])
+def test_racket_velocity_at_each_sample_restitution():
+    """The study's e_A correction against servelib.impact.racket_from_ball at each sample's e_A,
+    for one sample and for several."""
+    from servelib.impact import racket_from_ball
+
+    ctx = batch.context("paper", "paper")
+    rng = np.random.default_rng(4)
+    v = np.asarray(ctx.specs["flat"].published_launch_velocity, float) + rng.normal(0.0, 1.0, (4, 3))
+    w = np.asarray(ctx.specs["flat"].spin, float) * (1.0 + 0.1 * rng.random((4, 1)))
+    e = ctx.impact.apparent_cor * np.array([0.8, 0.95, 1.05, 1.2])
+    for k in (1, 4):
+        _, V = batch.racket_velocities(ctx, v[:k], w[:k], e[:k])
+        for i in range(k):
+            ref = racket_from_ball(v[i], w[i], dataclasses.replace(ctx.impact, apparent_cor=float(e[i])))
+            assert np.max(np.abs(V[i] - ref.v_racket_W)) <= 1e-12 * np.linalg.norm(ref.v_racket_W)
+
+
+def test_arm_mass_scale_torques_equal_the_scaled_body():
+    """The study's two-evaluation torques against servelib.dynamics.inverse_dynamics of the body
+    with the arm's masses and inertias scaled (batch.scaled_body), sample by sample."""
+    from servelib import dynamics
+
+    ctx = batch.context("paper", "paper")
+    rng = np.random.default_rng(8)
+    q = ctx.nominal_q["flat"] + rng.normal(0.0, 0.2, (3, 5, 12))
+    qd, qdd = rng.normal(0.0, 5.0, (3, 5, 12)), rng.normal(0.0, 50.0, (3, 5, 12))
+    k = np.array([0.8, 1.0, 1.3])
+    tin, tg = batch.arm_scaled_torques(ctx, q, qd, qdd, k)
+    for i in range(3):
+        ref = dynamics.inverse_dynamics(ctx.model, batch.scaled_body(ctx.body, float(k[i])), q[i], qd[i], qdd[i])
+        scale = np.max(np.abs(ref.tau))
+        assert np.max(np.abs(tin[i] - ref.tau_in)) <= 1e-11 * scale
+        assert np.max(np.abs(tg[i] - ref.tau_g)) <= 1e-11 * scale
 
 
 def test_batched_ik_recovers_reference_posture():
@@ -134,18 +146,3 @@ def test_head_paths_do_not_depend_on_the_hip_height():
             ref = head_path_measures(forward_kinematics(m, o.q[i]), m)
             for k, v in ref.items():
                 assert np.max(np.abs(np.asarray(v) - P[s][k][i])) < 1e-12, (s, k)
-
-
-def test_ik_fallback_is_the_per_serve_solver(monkeypatch):
-    """Samples the Newton iteration does not finish go to ik.solve_impact_posture: with no Newton
-    iteration allowed, every posture is the per-serve solver's, flagged as a fallback."""
-    ctx = batch.context("physics", "paper")
-    X = _samples("physics", 3, 9)
-    monkeypatch.setattr(ik, "NEWTON_MAX_ITERATIONS", 0)
-    B = batch.run_batch(ctx, X)
-    for i in range(3):
-        ref = batch.run_one(ctx, {k: X[k][i] for k in batch.INPUTS})
-        for s in batch.SERVES:
-            assert B[s].ik_fallback[i]
-            # the same solver on launches equal to the aim's tolerance (TOL_AIM): the same posture
-            assert _close(B[s].q_final[i], ref[s].q_final[0]) <= TOL_AIM

@@ -275,3 +275,34 @@ def test_batched_ik_bad_targets_raise(ik_case):
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
         ik.solve_impact_postures(model, nominal.r_target_B[None], np.ones((2, 3)) / np.sqrt(3), p,
                                  nominal.q, nominal.hip_height)
+
+
+@pytest.mark.parametrize("law", ["paper", "min_jerk"])
+def test_swing_values_are_consistent_with_finite_differences(law):
+    """The batched polynomial evaluations (one swing and N with their own T): the rates and
+    accelerations against central differences of the angles in t, and the end values."""
+    from servelib.laws.min_jerk import quintic_values
+
+    rng = np.random.default_rng(9)
+    n = 3
+    qI = rng.normal(0.0, 0.5, (n, 12))
+    T = np.array([0.25, 0.3, 0.35])
+    coeffs = rng.normal(0.0, 1.0, (n, 12, 3))
+
+    def values(k, s):
+        if law == "paper":
+            return trajectory.cubic_values(qI[k], *np.moveaxis(coeffs[k], -1, 0), T[k], s)
+        return quintic_values(qI[k], coeffs[k], T[k], s)
+
+    s = np.linspace(0.1, 0.9, 5)
+    q, qd, qdd = values(slice(None), s)
+    assert q.shape == (n, 5, 12)
+    h = 1e-5
+    for k in range(n):
+        qp, qdp, _ = values(k, s + h / T[k])
+        qm, qdm, _ = values(k, s - h / T[k])
+        assert np.max(np.abs((qp - qm) / (2 * h) - qd[k])) < 1e-6 * np.max(np.abs(qd[k]))
+        assert np.max(np.abs((qdp - qdm) / (2 * h) - qdd[k])) < 1e-6 * np.max(np.abs(qdd[k]))
+        q01 = values(k, np.array([0.0, 1.0]))[0]
+        assert np.allclose(q01[0], qI[k], rtol=0, atol=1e-15)
+        assert np.allclose(q01[1], qI[k] + coeffs[k].sum(axis=-1), rtol=0, atol=1e-12)

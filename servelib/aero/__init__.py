@@ -10,10 +10,12 @@ Modules (imports run one way, each module only from those above it):
   solver settings and input limits (:class:`AeroParams`), the coefficient laws (vacuum,
   robinson2018, constant) in the spin perpendicular to the velocity (:func:`spin_perpendicular`,
   :func:`coefficients`, :func:`aerodynamic_acceleration`);
-* :mod:`servelib.aero.flight`: :func:`fly`, the DOP853 reference and fast RK4 paths, the landing
+* :mod:`servelib.aero.flight`: :func:`fly`, the DOP853 reference and fast RK4 paths (N balls at
+  once: :func:`fly_batch`, :class:`Flights`), the landing
   (centre at z = 0), the bounce (centre at z = R) and the net crossing (:class:`Flight`,
   :class:`NetCrossing`);
-* :mod:`servelib.aero.aim`: launch direction, the vacuum closed-form aim and :func:`solve_aim`;
+* :mod:`servelib.aero.aim`: launch direction, the vacuum closed-form aim, :func:`solve_aim` and
+  :func:`solve_aim_batch` (N aims at once);
 * :mod:`servelib.aero.paper`: the paper's serves (:class:`ServeSpec`), the impact-point and
   free-g fits, the pipeline's launches (:func:`serve_launches`) and :func:`compare_with_paper`.
 

@@ -152,7 +152,7 @@ def aim_iterations(p, tol: float, max_iterations: int, h: float, el_max: float):
     It yields the angles ``(azimuth, elevation)`` (rad) whose landing residual it needs and receives
     that residual (``(x - x_aim, y - y_aim)`` m, or ``None`` when the flight does not land), so that
     one iteration serves a single aim (:func:`solve_aim`) and many aims whose flights are integrated
-    together (:mod:`servelib.batch`). A forward-difference Jacobian (step ``h`` rad), Broyden
+    together (:func:`solve_aim_batch`). A forward-difference Jacobian (step ``h`` rad), Broyden
     rank-one updates after accepted steps, backtracking on ``|F|`` (at most
     :data:`BACKTRACK_STEPS` halvings, the elevation clipped to ``+-el_max``), a fresh Jacobian when
     the secant model fails. Stops at ``|F| <= tol`` (m) or after ``max_iterations``; returns

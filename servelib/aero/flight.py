@@ -34,10 +34,14 @@ Two integrators:
   classical RK4 with the fixed step ``fast_step`` on the reduced state ``(r, v, |w|)`` (the axis of
   ``w`` is constant), at most ``ceil(t_max / fast_step)`` steps; landing / bounce / net crossing by
   cubic Hermite interpolation inside the step (safeguarded Newton, at most
-  :data:`HERMITE_MAX_ITERATIONS`). Written on Python floats: the time loop is sequential, and for
-  the 1-3 trajectories an aim step needs, numpy's per-call overhead made a batched numpy RK4 ~4x
-  slower. RK4 and the cubic Hermite are exact for a vacuum parabola; with air the fast landing
-  agrees with the reference to a few um at the 40 ms step (``tests/test_aero.py``).
+  :data:`HERMITE_MAX_ITERATIONS`). One ball is integrated on Python floats: the time loop is
+  sequential, and for the 1-3 trajectories an aim step needs, numpy's per-call overhead makes the
+  array form several times slower. N balls at once (:func:`fly_batch`,
+  :func:`fast_landing_batch`, the Sobol' study and :func:`servelib.aero.aim.solve_aim_batch`) take
+  the same RK4 step (:func:`_rk4_step`, plain arithmetic on floats or arrays) and the same Hermite
+  iteration on arrays, so every ball gets the nodes its scalar flight would. RK4 and the cubic
+  Hermite are exact for a vacuum parabola; with air the fast landing agrees with the reference to a
+  few um at the 40 ms step (``tests/test_aero.py``).
 
 A non-finite state, more evaluations than allowed, or no landing within ``t_max`` raise
 :class:`~servelib.errors.SolverError`; inputs outside the physically possible ranges raise
@@ -329,7 +333,7 @@ def _rk4_flight(r0, v0, w0, f, dt, t_max, z_stop, keep_all):
 
 def hermite(p0, d0, p1, d1, th, dt):
     """Cubic Hermite value and derivative at ``th`` in [0, 1] of a step of length ``dt``
-    (elementwise: scalars or arrays of steps, as :mod:`servelib.batch` uses it)."""
+    (elementwise: scalars or arrays of steps, as :func:`fly_batch` uses it)."""
     t2, t3 = th * th, th * th * th
     val = (2 * t3 - 3 * t2 + 1) * p0 + (t3 - 2 * t2 + th) * dt * d0 + (-2 * t3 + 3 * t2) * p1 + (t3 - t2) * dt * d1
     der = ((6 * t2 - 6 * th) * p0 + (3 * t2 - 4 * th + 1) * dt * d0 + (-6 * t2 + 6 * th) * p1

@@ -100,18 +100,27 @@ def quintic_kkt(delta, T, J, v, final_acceleration: str = "zero"):
     return b, z[..., nvar + nc - m:], (float(cost) if cost.ndim == 0 else cost)
 
 
+def quintic_values(q_initial, b, T, s):
+    """Angles, rates, accelerations of minimum-jerk swings at normalised times ``s = t / T``, for
+    swings on leading axes: ``q = theta^I + (b3 s^3 + b4 s^4 + b5 s^5)`` per joint.
+
+    ``q_initial``: (..., n_joints) rad; ``b``: (..., n_joints, 3) rad, ``(b3, b4, b5)`` per joint
+    (0 on the joints the law does not move); ``T``: float or (...) s; ``s``: (M,). Returns ``(q, qd,
+    qdd)`` in rad, rad/s, rad/s^2, each (..., M, n_joints).
+    """
+    S = np.asarray(s, float)[:, None]
+    Tn = np.asarray(T, float)[..., None, None]
+    b3, b4, b5 = (np.asarray(b, float)[..., None, :, k] for k in range(3))
+    q = np.asarray(q_initial, float)[..., None, :] + (b3 * S**3 + b4 * S**4 + b5 * S**5)
+    qd = (3 * b3 * S**2 + 4 * b4 * S**3 + 5 * b5 * S**4) / Tn
+    qdd = (6 * b3 * S + 12 * b4 * S**2 + 20 * b5 * S**3) / Tn**2
+    return q, qd, qdd
+
+
 def _evaluator(qI, idx, b, T):
-    def ev(t):
-        s = (np.asarray(t, float) / T)[:, None]
-        q = np.tile(qI, (s.shape[0], 1))
-        qd = np.zeros_like(q)
-        qdd = np.zeros_like(q)
-        b3, b4, b5 = b[:, 0], b[:, 1], b[:, 2]
-        q[:, idx] += b3 * s**3 + b4 * s**4 + b5 * s**5
-        qd[:, idx] = (3 * b3 * s**2 + 4 * b4 * s**3 + 5 * b5 * s**4) / T
-        qdd[:, idx] = (6 * b3 * s + 12 * b4 * s**2 + 20 * b5 * s**3) / T**2
-        return q, qd, qdd
-    return ev
+    full = np.zeros((qI.size, 3))
+    full[idx] = b
+    return lambda t: quintic_values(qI, full, T, np.asarray(t, float) / T)
 
 
 def plan(model, q_initial, q_final, v_target, T=None, *, settings, traj, body=None,
