@@ -308,15 +308,17 @@ def kkt_system(Jf, delta_f, v, T):
 
     ``A = -(1/T) [2 J_f, J_f]`` (3 x 2n_f), ``b = v - (3/T) J_f Delta theta_f`` (m/s) from
     ``J_f dq/dt(T) = v``, ``dq/dt(T) = (3 Delta theta - 2 c1 - c2)/T``; ``K = [[2I, A^T], [A, 0]]``.
-    ``T`` may be an array ``(nT,)``: then ``A`` is ``(nT, 3, 2n_f)``, ``b`` ``(nT, 3)``, ``K``
-    ``(nT, 2n_f+3, 2n_f+3)``.
+    Leading axes broadcast: ``Jf`` ``(..., 3, n_f)``, ``delta_f`` ``(..., n_f)``, ``v`` ``(..., 3)``,
+    ``T`` ``(...)`` give ``A`` ``(..., 3, 2n_f)``, ``b`` ``(..., 3)``, ``K`` ``(..., 2n_f+3, 2n_f+3)``
+    (one ``J`` and a grid of ``T`` ``(nT,)``, as :func:`sweep_T`; or one problem per sample).
     """
     T = np.asarray(T, dtype=float)[..., None, None]
-    M = np.hstack([2.0 * Jf, Jf])
+    Jf = np.asarray(Jf, dtype=float)
+    M = np.concatenate([2.0 * Jf, Jf], axis=-1)
     A = -M / T
-    b = v - 3.0 * (Jf @ delta_f) / T[..., 0]
-    n = M.shape[1]
-    K = np.zeros(T.shape[:-2] + (n + 3, n + 3))
+    b = v - 3.0 * np.einsum("...ij,...j->...i", Jf, delta_f) / T[..., 0]
+    n = M.shape[-1]
+    K = np.zeros(A.shape[:-2] + (n + 3, n + 3))
     K[..., :n, :n] = 2.0 * np.eye(n)
     K[..., :n, n:] = np.swapaxes(A, -1, -2)
     K[..., n:, :n] = A
@@ -332,6 +334,47 @@ def _coefficients(x, delta, free):
     c2[..., free] = x[..., nf:]
     c3 = np.where(free, delta - c1 - c2, 0.0)
     return c1, c2, c3
+
+
+def kkt_coefficients(J, delta_theta, v_target, T, free):
+    """The closed-form solution of the fixed-``T`` QP of Sec. 4.3 for problems on leading axes.
+
+    Solves ``[[2I, A^T], [A, 0]] [x; lambda] = [0; b]`` (:func:`kkt_system`) with one batched
+    ``numpy.linalg.solve``; no validation (:func:`solve_kkt` validates one problem and calls this).
+
+    Parameters
+    ----------
+    J : array (..., 3, n_joints)
+        Racket-head Jacobians at ``q^F``, m/rad.
+    delta_theta : array (..., n_joints)
+        ``theta^F - theta^I``, rad (0 on the frozen joints).
+    v_target : array (..., 3)
+        Racket-head velocities at impact, m/s.
+    T : float or array (...)
+        Swing durations, s, ``> 0``.
+    free : bool array (n_joints,)
+        Joints in the optimisation (the same for every problem).
+
+    Returns
+    -------
+    c1, c2, c3 : ndarray (..., n_joints)
+        Coefficients of Eq. 22, rad (0 on the frozen joints).
+    lam : ndarray (..., 3)
+        Multipliers of the impact-velocity rows.
+    x : ndarray (..., 2 n_free)
+        The unknowns ``[c1_f; c2_f]``.
+    K : ndarray (..., 2 n_free + 3, 2 n_free + 3)
+        The KKT matrices.
+    """
+    free = np.asarray(free, dtype=bool)
+    J = np.asarray(J, dtype=float)
+    delta = np.asarray(delta_theta, dtype=float)
+    A, b, K = kkt_system(J[..., free], delta[..., free], np.asarray(v_target, dtype=float), T)
+    n = A.shape[-1]
+    rhs = np.concatenate([np.zeros(b.shape[:-1] + (n,)), b], axis=-1)
+    sol = np.linalg.solve(K, rhs[..., None])[..., 0]
+    c1, c2, c3 = _coefficients(sol[..., :n], delta, free)
+    return c1, c2, c3, sol[..., n:], sol[..., :n], K
 
 
 def _impact_residual(J, c1, c2, c3, v, T):
@@ -370,16 +413,13 @@ def solve_kkt(J, delta_theta, v_target, T, free=None) -> KKTSolution:
     """
     t0 = time.perf_counter()
     Jf, delta, v, T, free = _check_problem(J, delta_theta, v_target, T, free)
-    A, b, K = kkt_system(Jf, delta[free], v, T)
-    n = A.shape[1]
-    sol = np.linalg.solve(K, np.concatenate([np.zeros(n), b]))
-    c1, c2, c3 = _coefficients(sol[:n], delta, free)
+    c1, c2, c3, lam, x, K = kkt_coefficients(J, delta, v, T, free)
     seconds = time.perf_counter() - t0
     res = float(_impact_residual(J, c1, c2, c3, v, T))
     if not np.isfinite(res) or res > RESIDUAL_RTOL * max(1.0, float(np.linalg.norm(v))):
         raise SolverError(f"closed-form KKT solve: impact-velocity residual {res:.3e} m/s exceeds "
                           f"{RESIDUAL_RTOL:g} x max(1, |v_target|)")
-    return KKTSolution(c1, c2, c3, sol[n:], res, float(sol[:n] @ sol[:n]), float(np.linalg.cond(K)),
+    return KKTSolution(c1, c2, c3, lam, res, float(x @ x), float(np.linalg.cond(K)),
                        "solved", "closed_form", seconds)
 
 
@@ -545,12 +585,22 @@ def evaluate(traj: Trajectory, t):
     ``(q, qd, qdd)`` in rad, rad/s, rad/s^2, each of shape ``(len(t), 12)``.
     """
     t = check_times(t, traj.T, traj.extrapolation)
-    s = (t / traj.T)[:, None]
-    T = traj.T
-    q = traj.q_I + traj.c1 * s + traj.c2 * s**2 + traj.c3 * s**3
-    qd = (traj.c1 + 2.0 * traj.c2 * s + 3.0 * traj.c3 * s**2) / T
-    qdd = (2.0 * traj.c2 + 6.0 * traj.c3 * s) / T**2
-    return q, qd, qdd
+    return cubic_values(traj.q_I, traj.c1, traj.c2, traj.c3, traj.T, t / traj.T)
+
+
+def cubic_values(q_initial, c1, c2, c3, T, s):
+    """Angles, rates, accelerations of the cubic of Eq. 22 at normalised times ``s = t / T``, for
+    swings on leading axes (no validation: :func:`evaluate` and :func:`evaluate_cubic` check).
+
+    ``q_initial``, ``c1..c3``: (..., n_joints) rad; ``T``: float or (...) s; ``s``: (M,). Returns
+    ``(q, qd, qdd)`` in rad, rad/s, rad/s^2, each (..., M, n_joints): ``q = q_I + c1 s + c2 s^2 +
+    c3 s^3``, ``qd = (c1 + 2 c2 s + 3 c3 s^2) / T``, ``qdd = (2 c2 + 6 c3 s) / T^2`` (Eq. 23).
+    """
+    S = np.asarray(s, dtype=float)[:, None]
+    Tn = np.asarray(T, dtype=float)[..., None, None]
+    qI, a1, a2, a3 = (np.asarray(x, dtype=float)[..., None, :] for x in (q_initial, c1, c2, c3))
+    return (qI + a1 * S + a2 * S**2 + a3 * S**3, (a1 + 2.0 * a2 * S + 3.0 * a3 * S**2) / Tn,
+            (2.0 * a2 + 6.0 * a3 * S) / Tn**2)
 
 
 def peak_joint_speeds(traj: Trajectory) -> np.ndarray:
@@ -634,13 +684,9 @@ def _sweep_arrays(model, q_I, q_F, v_target, T_grid, free):
     T = as_finite_array("T_grid", T_grid)
     if T.ndim != 1 or T.size < 1 or np.any(T <= 0):
         raise InputError(f"T_grid must be a non-empty 1-D array of durations > 0 s, got {T}")
-    Jf, d, v, _, free = _check_problem(J, d, v_target, float(T[0]), free)
-    A, b, K = kkt_system(Jf, d[free], v, T)
-    n = A.shape[-1]
-    rhs = np.concatenate([np.zeros((T.size, n)), b], axis=-1)
-    sol = np.linalg.solve(K, rhs[..., None])[..., 0]
-    c1, c2, c3 = _coefficients(sol[:, :n], d, free)
-    return T, J, v, K, sol[:, :n], c1, c2, c3
+    _, d, v, _, free = _check_problem(J, d, v_target, float(T[0]), free)
+    c1, c2, c3, _, x, K = kkt_coefficients(J, d, v, T, free)
+    return T, J, v, K, x, c1, c2, c3
 
 
 def sweep_T(model: ChainModel, q_I, q_F, v_target, T_grid, free=None) -> TSweep:
@@ -888,10 +934,7 @@ def evaluate_cubic(q_initial, c1, c2, c3, T, t):
     t = np.atleast_1d(as_finite_array("t", t))
     if t.ndim != 1:
         raise InputError(f"t must be a scalar or 1-D array of times in s, got shape {t.shape}")
-    a1, a2, a3 = cs
-    s = (t / T)[:, None]
-    return (qI + a1 * s + a2 * s**2 + a3 * s**3, (a1 + 2.0 * a2 * s + 3.0 * a3 * s**2) / T,
-            (2.0 * a2 + 6.0 * a3 * s) / T**2)
+    return cubic_values(qI, *cs, T, t / T)
 
 
 def acceleration_cost(c2, c3) -> float:
