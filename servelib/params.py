@@ -49,7 +49,7 @@ TABLES = {
     "impact": ("restitution", "friction", "ball_model", "incoming"),
     "kinematics": ("frames", "lengths", "convention", "default", "drawing"),
     "laws": ("window", "spline", "limits", "effort", "torque", "qp", "daqp", "osqp", "clarabel", "plausibility",
-             "events"),
+             "events", "predictive"),
     "literature": ("fleisig2003", "elliott2003", "reid2007", "wrist_strength"),
     "paper": ("serve", "targets", "figure1", "claims"),
     "pipeline": ("sampling", "recipe", "replay"),

@@ -11,7 +11,10 @@ solver, status, tolerances, iterations, cost):
 ``effort``    minimum ``int qdd' M(q_ref) qdd dt`` from rest, a B-spline QP with the ranges of motion
               and joint-speed caps (OSQP; Clarabel cross-check);
 ``torque``    minimum ``int tau' W tau dt`` with the exact inverse dynamics of Sec. 5, Gauss-Newton
-              sequential QP under the same limits.
+              sequential QP under the same limits;
+``predictive`` minimum ``int sum a^2 dt`` of joint torque generators (no speed caps) from rest
+              through impact (its time chosen) and a follow-through, direct collocation
+              (CasADi + IPOPT), :mod:`servelib.laws.predictive`.
 
 ``T`` is the time from theta^I to impact (s); a law given ``T=None`` chooses it (``paper``: the
 rule of ``data/trajectory.toml``; the others: the least own cost on the ``data/laws.toml`` window).
@@ -22,13 +25,14 @@ from __future__ import annotations
 import dataclasses
 
 from servelib.errors import InputError
-from servelib.laws import effort, min_jerk, paper, torque
+from servelib.laws import effort, min_jerk, paper, predictive, torque
 from servelib.laws.common import LawResult, LawSettings, torque_integral
 from servelib.kinematics import ChainModel
 from servelib.trajectory import TrajectoryParams
 
 #: Registry: law name -> planning function.
-LAWS = {"paper": paper.plan, "min_jerk": min_jerk.plan, "effort": effort.plan, "torque": torque.plan}
+LAWS = {"paper": paper.plan, "min_jerk": min_jerk.plan, "effort": effort.plan, "torque": torque.plan,
+        "predictive": predictive.plan}
 DEFAULT_LAW = "paper"
 
 __all__ = ["LAWS", "DEFAULT_LAW", "LawResult", "LawSettings", "plan", "torque_integral"]
