@@ -104,9 +104,9 @@ def main(nodes: int, speed: float, repeat: int) -> None:
 
     runs = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        runs.append((pred(nodes), time.perf_counter() - t0))
-    r1, t_pred = runs[-1][0], float(np.median([s for _, s in runs]))
+        t0, c0 = time.perf_counter(), time.process_time()
+        runs.append((pred(nodes), time.perf_counter() - t0, time.process_time() - c0))
+    r1, t_pred, c_pred = runs[-1][0], float(np.median([s for _, s, _ in runs])), float(np.median([c for *_, c in runs]))
     pk1 = report(P, pb, r1, f"predictive, {nodes} + {max(1, nodes // 4)} intervals")
     r2 = pred(2 * nodes)
     pk2 = report(P, pb, r2, f"predictive, {2 * nodes} + {max(1, 2 * nodes // 4)} intervals")
@@ -114,8 +114,12 @@ def main(nodes: int, speed: float, repeat: int) -> None:
     print("  mesh refinement, peak |tau| up to impact (N m) coarse -> fine (change): " + ", ".join(
         f"{j + 1} {pk1[j]:.1f} -> {pk2[j]:.1f} ({100 * rel[j]:.1f} %)" for j in r1.info["free"]))
     t_torque = median_time(torque, repeat, warmup=True)
-    print(f"time per solve: predictive ({nodes} intervals) median {t_pred:.1f} s, torque law median {t_torque:.2f} s, "
-          f"ratio {t_pred / t_torque:.1f}")
+    c0 = time.process_time()
+    torque()
+    c_torque = time.process_time() - c0
+    print(f"time per solve: predictive ({nodes} intervals) median {t_pred:.1f} s wall ({c_pred:.1f} s CPU), torque law "
+          f"median {t_torque:.2f} s wall ({c_torque:.2f} s CPU); ratio {t_pred / t_torque:.1f} wall, "
+          f"{c_pred / c_torque:.1f} CPU")
 
 
 if __name__ == "__main__":

@@ -48,8 +48,9 @@ from servelib.params import load, read_toml
 
 #: Chain models a request may name at import time (:func:`allowed_chains` reads ``data/chains/``).
 CHAINS = chain_names()
-#: Trajectory laws a request may name (:data:`servelib.laws.LAWS`: Sec. 4's cubic and the plausible swings).
-LAWS = tuple(laws.LAWS)
+#: Trajectory laws a request may name (:data:`servelib.laws.ALL_LAWS`: Sec. 4's cubic, the plausible
+#: swings and the predictive law).
+LAWS = tuple(laws.ALL_LAWS)
 #: Named targets (:func:`named_target`: inside the service box, ``data/serve.toml`` [targets]) and
 #: the paper's corresponding points (``data/paper.toml`` [targets], the paper's serves only).
 TARGETS = {"wide": "wide", "body": "body", "T": "t_zone"}
@@ -74,7 +75,7 @@ def allowed_chains() -> tuple:
 
 
 def allowed_laws() -> tuple:
-    """The trajectory laws :func:`solve` accepts (:data:`servelib.laws.LAWS`)."""
+    """The trajectory laws :func:`solve` accepts (:data:`servelib.laws.ALL_LAWS`)."""
     return LAWS
 
 

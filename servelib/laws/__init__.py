@@ -30,12 +30,14 @@ from servelib.laws.common import LawResult, LawSettings, torque_integral
 from servelib.kinematics import ChainModel
 from servelib.trajectory import TrajectoryParams
 
-#: Registry: law name -> planning function.
-LAWS = {"paper": paper.plan, "min_jerk": min_jerk.plan, "effort": effort.plan, "torque": torque.plan,
-        "predictive": predictive.plan}
+#: Registry: law name -> planning function, the laws every law comparison runs (on every chain).
+LAWS = {"paper": paper.plan, "min_jerk": min_jerk.plan, "effort": effort.plan, "torque": torque.plan}
+#: Every law :func:`plan` accepts: :data:`LAWS` and the predictive law, which needs the chain's
+#: torque generators (its file's ``[actuators]``) and is run on request only.
+ALL_LAWS = {**LAWS, "predictive": predictive.plan}
 DEFAULT_LAW = "paper"
 
-__all__ = ["LAWS", "DEFAULT_LAW", "LawResult", "LawSettings", "plan", "torque_integral"]
+__all__ = ["LAWS", "ALL_LAWS", "DEFAULT_LAW", "LawResult", "LawSettings", "plan", "torque_integral"]
 
 
 def plan(law: str, model, q_initial, q_final, v_target, T=None, *, settings: LawSettings | None = None,
@@ -45,7 +47,7 @@ def plan(law: str, model, q_initial, q_final, v_target, T=None, *, settings: Law
     Parameters
     ----------
     law : str
-        One of :data:`LAWS`.
+        One of :data:`ALL_LAWS`.
     model : ChainModel
         The chain (with the hip the IK chose).
     T : float or None
@@ -63,12 +65,12 @@ def plan(law: str, model, q_initial, q_final, v_target, T=None, *, settings: Law
     options
         Law-specific keywords (``segments``, ``cross_check``, ``final_acceleration``).
     """
-    if law not in LAWS:
-        raise InputError(f"law must be one of {tuple(LAWS)}, got {law!r}")
+    if law not in ALL_LAWS:
+        raise InputError(f"law must be one of {tuple(ALL_LAWS)}, got {law!r}")
     if traj is None:
         traj = TrajectoryParams.for_model(model) if isinstance(model, ChainModel) else TrajectoryParams.from_data()
     settings = settings if settings is not None else LawSettings.from_data(model, traj=traj)
     if hip is not None:
         options["hip"] = hip
-    res = LAWS[law](model, q_initial, q_final, v_target, T, settings=settings, traj=traj, body=body, **options)
+    res = ALL_LAWS[law](model, q_initial, q_final, v_target, T, settings=settings, traj=traj, body=body, **options)
     return res if hip is None else dataclasses.replace(res, hip=hip)
