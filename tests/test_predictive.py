@@ -93,6 +93,9 @@ def test_bounds_at_every_node(solved, design):
     s = laws.LawSettings.from_data(P.model, traj=tp)
     idx = i["free"]
     assert np.all(i["q"][:, idx] >= s.lower[idx] - 1e-7) and np.all(i["q"][:, idx] <= s.upper[idx] + 1e-7)
+    N1 = i["nodes"][0]
+    qm = r.evaluate(0.5 * (i["t"][:N1] + i["t"][1:N1 + 1]))[0]      # the interpolant between the nodes
+    assert np.all(qm[:, idx] >= s.lower[idx] - 1e-7) and np.all(qm[:, idx] <= s.upper[idx] + 1e-7)
     for a in (i["a_pos"], i["a_neg"]):
         assert a.min() >= -1e-7 and a.max() <= 1 + 1e-7
     assert s.T_min - 1e-7 <= r.T <= s.T_max + 1e-7

@@ -13,7 +13,8 @@ The swing is an optimal control problem, not a boundary problem on a fixed durat
   ``J(theta^f) qd(T) = v_racket`` (Eq. 25);
 * phase 2, a follow-through of ``T_f`` in ``[follow_min, follow_max]``: free end posture within the
   ranges, decelerating (racket-head speed at its end at most ``end_speed_fraction |v_racket|``);
-* joint ranges (``data/ik.toml`` / the chain's ``[limits]``) and ``0 <= a <= 1`` at every node;
+* joint ranges (``data/ik.toml`` / the chain's ``[limits]``) at every node and at the middle of
+  every interval (on the interpolant of :meth:`LawResult.evaluate`), ``0 <= a <= 1`` at every node;
   no joint-speed caps (the generators' torque-velocity capacity limits speed);
 * cost ``int sum_j (a+_j^2 + a-_j^2) dt`` over both phases, the squared-activation effort of
   Anderson & Pandy 2001 (J Biomech Eng 123(5):381-390) and Ackermann & van den Bogert 2010, plus
@@ -202,6 +203,9 @@ def solve(model, body, qI, qF, v, J, free, settings, traj, ps: PredictiveSetting
     # bounds
     lo, hi = settings.lower[idx][:, None], settings.upper[idx][:, None]
     opti.subject_to(opti.bounded(np.tile(lo, (1, K)), Q, np.tile(hi, (1, K))))
+    # and at the middle of every interval, on the interpolant of evaluate(): q(h/2) of the cubic Hermite
+    mid = [0.5 * (Q[:, k] + Q[:, k + 1]) + hs[k] / 8 * (V[:, k] - V[:, k + 1]) for k in range(K - 1)]
+    opti.subject_to(opti.bounded(np.tile(lo, (1, K - 1)), ca.horzcat(*mid), np.tile(hi, (1, K - 1))))
     opti.subject_to(opti.bounded(-ps.speed_bound / ps.scale_qd, ca.vec(Vs), ps.speed_bound / ps.scale_qd))
     opti.subject_to(opti.bounded(0, ca.vec(AP), 1))
     opti.subject_to(opti.bounded(0, ca.vec(AN), 1))
