@@ -29,7 +29,8 @@ Estimation Using Nonlinear Programming', SIAM, Sec. 4.6) on ``swing_nodes`` and 
 equal intervals of each phase, ``q_{k+1} - q_k = h/2 (qd_k + qd_{k+1})``,
 ``qd_{k+1} - qd_k = h/2 (qdd_k + qdd_{k+1})``, the cost by the trapezoidal rule. Solved by IPOPT
 (Waechter & Biegler 2006) through CasADi (Andersson et al. 2019) with exact Hessians; the settings
-are ``data/laws.toml`` [predictive]. The start is the min_jerk law's swing.
+are ``data/laws.toml`` [predictive]. The start is the min_jerk law's swing; a mesh finer than
+``start_nodes`` swing intervals starts from the solution on ``start_nodes`` (mesh continuation).
 
 :meth:`LawResult.evaluate` interpolates the nodes: ``q`` by the cubic Hermite polynomial of the node
 states ``(q, qd)`` on each interval, ``qd`` its derivative, ``qdd`` linearly between the node
@@ -70,6 +71,7 @@ class PredictiveSettings:
     speed_bound: float
     acceleration_weight: float
     warm_start: str
+    start_nodes: int
 
     @classmethod
     def from_data(cls, **overrides) -> "PredictiveSettings":
@@ -89,6 +91,7 @@ class PredictiveSettings:
             speed_bound=d.number("predictive.speed_bound", "rad/s", 1.0, 1e4),
             acceleration_weight=d.number("predictive.acceleration_weight", "1", 0.0, 1e3),
             warm_start=d.string("predictive.warm_start", WARM_STARTS),
+            start_nodes=int(d.number("predictive.start_nodes", "1", 4, 2000)),
         )
         kw.update(overrides)
         s = cls(**kw)
@@ -142,8 +145,20 @@ def _warm(model, body, qI, qF, v, J, free, settings, traj, ps, N1, N2, act, hip)
     return T, Tf, q, qd, qdd, ap, an
 
 
-def solve(model, body, qI, qF, v, J, free, settings, traj, ps: PredictiveSettings, hip=None):
-    """Build and solve the NLP (module docstring). Returns a dict of the solution and diagnostics."""
+def _from_solution(start, N1, N2):
+    """A start on ``N1 + N2`` intervals from a solution dict of :func:`solve` on another mesh (its
+    interpolant at the new nodes, activations linearly)."""
+    T, Tf = start["T"], start["T_follow"]
+    t = np.concatenate([np.linspace(0.0, T, N1 + 1), T + np.linspace(0.0, Tf, N2 + 1)[1:]])
+    q, qd, qdd = hermite_evaluator(start["t"], start["q"], start["qd"], start["qdd"])(t)
+    ap = np.stack([np.interp(t, start["t"], a) for a in start["a_pos"].T], 1)
+    an = np.stack([np.interp(t, start["t"], a) for a in start["a_neg"].T], 1)
+    return T, Tf, q, qd, qdd, ap, an
+
+
+def solve(model, body, qI, qF, v, J, free, settings, traj, ps: PredictiveSettings, hip=None, start=None):
+    """Build and solve the NLP (module docstring). Returns a dict of the solution and diagnostics.
+    ``start``: a solution dict on another mesh to start from (else the warm start of ``ps``)."""
     import casadi as ca
 
     act = actuators.ActuatorParams.for_model(model)
@@ -220,12 +235,16 @@ def solve(model, body, qI, qF, v, J, free, settings, traj, ps: PredictiveSetting
         reg += hs[k] / 2 * (ea[k] + ea[k + 1])
     opti.minimize(cost + reg)
     # start
-    Tw, Tfw, q0, v0, a0, ap0, an0 = _warm(model, body, qI, qF, v, J, free, settings, traj, ps, N1, N2, act, hip)
+    if start is None:
+        Tw, Tfw, q0, v0, a0, ap0, an0 = _warm(model, body, qI, qF, v, J, free, settings, traj, ps, N1, N2, act, hip)
+        ap0, an0 = ap0[:, idx], an0[:, idx]
+    else:
+        Tw, Tfw, q0, v0, a0, ap0, an0 = _from_solution(start, N1, N2)
     opti.set_initial(Q, q0[:, idx].T)
     opti.set_initial(Vs, v0[:, idx].T / ps.scale_qd)
     opti.set_initial(As, a0[:, idx].T / ps.scale_qdd)
-    opti.set_initial(AP, ap0[:, idx].T)
-    opti.set_initial(AN, an0[:, idx].T)
+    opti.set_initial(AP, ap0.T)
+    opti.set_initial(AN, an0.T)
     opti.set_initial(T1, Tw)
     opti.set_initial(T2, Tfw)
     opti.solver("ipopt", {"print_time": False, "expand": True},
@@ -277,7 +296,17 @@ def plan(model, q_initial, q_final, v_target, T=None, *, settings, traj, body=No
             j = int(bad[0])
             raise InputError(f"{name} puts theta{j + 1} at {np.rad2deg(qq[j]):.3f} deg, outside its range "
                              f"[{np.rad2deg(settings.lower[j]):g}, {np.rad2deg(settings.upper[j]):g}] deg")
-    sol = solve(model, body, qI, qF, v, J, free, settings, traj, ps, hip)
+    start = None
+    if ps.swing_nodes > ps.start_nodes:
+        # mesh continuation: solve on the coarse mesh first and start the fine one from it
+        from dataclasses import replace
+
+        coarse = replace(ps, swing_nodes=ps.start_nodes,
+                         follow_nodes=max(1, round(ps.follow_nodes * ps.start_nodes / ps.swing_nodes)))
+        start = solve(model, body, qI, qF, v, J, free, settings, traj, coarse, hip)
+    sol = solve(model, body, qI, qF, v, J, free, settings, traj, ps, hip, start)
+    if start is not None:
+        sol["start_iterations"], sol["start_seconds"] = start["iterations"], start["seconds"]
     worst = max(sol["defect_q"], sol["defect_qd"], sol["dynamics_residual"])
     if worst > ps.defect_atol:
         raise SolverError(f"predictive law: collocation defect or dynamics residual {worst:.2e} above "
