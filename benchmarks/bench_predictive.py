@@ -30,6 +30,7 @@ import numpy as np
 from timing import median_time
 
 from servelib import anatomy, body, hipdrive, laws, serve, trajectory
+from servelib.errors import SolverError
 from servelib.kinematics import forward_kinematics, head_jacobian
 from servelib.laws.compare import peak_time, segment_speeds, sequence_of
 from servelib.laws.predictive import PredictiveSettings
@@ -108,11 +109,16 @@ def main(nodes: int, speed: float, repeat: int) -> None:
         runs.append((pred(nodes), time.perf_counter() - t0, time.process_time() - c0))
     r1, t_pred, c_pred = runs[-1][0], float(np.median([s for _, s, _ in runs])), float(np.median([c for *_, c in runs]))
     pk1 = report(P, pb, r1, f"predictive, {nodes} + {max(1, nodes // 4)} intervals")
-    r2 = pred(2 * nodes)
-    pk2 = report(P, pb, r2, f"predictive, {2 * nodes} + {max(1, 2 * nodes // 4)} intervals")
-    rel = np.abs(pk2 - pk1) / np.maximum(pk2, 1e-9)
-    print("  mesh refinement, peak |tau| up to impact (N m) coarse -> fine (change): " + ", ".join(
-        f"{j + 1} {pk1[j]:.1f} -> {pk2[j]:.1f} ({100 * rel[j]:.1f} %)" for j in r1.info["free"]))
+    try:
+        r2 = pred(2 * nodes)
+    except SolverError as exc:
+        print(f"predictive, {2 * nodes} intervals: no solution ({str(exc).splitlines()[0][:160]}); "
+              "no mesh-refinement measurement")
+    else:
+        pk2 = report(P, pb, r2, f"predictive, {2 * nodes} + {max(1, 2 * nodes // 4)} intervals")
+        rel = np.abs(pk2 - pk1) / np.maximum(pk2, 1e-9)
+        print("  mesh refinement, peak |tau| up to impact (N m) coarse -> fine (change): " + ", ".join(
+            f"{j + 1} {pk1[j]:.1f} -> {pk2[j]:.1f} ({100 * rel[j]:.1f} %)" for j in r1.info["free"]))
     t_torque = median_time(torque, repeat, warmup=True)
     c0 = time.process_time()
     torque()
