@@ -55,7 +55,7 @@ TABLES = {
     "impact": ("restitution", "friction", "ball_model", "incoming"),
     "kinematics": ("frames", "lengths", "convention", "default", "drawing"),
     "laws": ("window", "spline", "limits", "effort", "torque", "qp", "daqp", "osqp", "clarabel", "plausibility",
-             "events"),
+             "events", "predictive"),
     "literature": ("fleisig2003", "elliott2003", "reid2007", "wrist_strength"),
     "paper": ("serve", "targets", "figure1", "claims"),
     "pipeline": ("sampling", "recipe", "replay"),
@@ -64,7 +64,7 @@ TABLES = {
     "uncertainty": ("inputs", "study"),
     # every chain file of data/chains/ (servelib.kinematics, ik, trajectory, laws, hipdrive, anatomy)
     "chains": ("chain", "axes", "lengths", "joint", "limits", "ik", "grip", "preparation", "joints", "physiology",
-               "caps", "torque", "sequence", "hip_drive", "anatomy", "presentation"),
+               "caps", "torque", "sequence", "hip_drive", "anatomy", "presentation", "actuators"),
 }
 
 
