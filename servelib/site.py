@@ -519,20 +519,149 @@ def viewer_url(rrd_url: str, depth: str = "../") -> str:
     return f"{depth}{VIEWER_DIR}/index.html?{VIEWER_QUERY}&url=" + urllib.parse.quote(rrd_url, safe="")
 
 
-def _recording_page(rel: str, title: str) -> str:
+def impact_cursor(rrd: Path) -> tuple[str, int] | None:
+    """Where the viewer's time cursor goes on opening the recording at ``rrd``: the timeline of the
+    time panel of the layout stored in the file and the time on it of the impact markers (the
+    entities ``.../events/impact``; the earliest when the serves differ), as an integer in the
+    timeline's own unit (ns for durations and timestamps, the index for sequences). None when the
+    file holds no layout with a timeline or no impact marker on it."""
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(rrd))
+    timeline = None
+    for bp in reader.blueprints():
+        for chunk in reader.stream(store=bp).to_chunks():
+            if chunk.entity_path == "/time_panel":
+                batch = chunk.to_record_batch()
+                if "TimePanelBlueprint:timeline" in batch.schema.names:
+                    for v in batch.column("TimePanelBlueprint:timeline").to_pylist():
+                        v = v[0] if isinstance(v, list) and v else v
+                        timeline = v if isinstance(v, str) and v else timeline
+    if timeline is None:
+        return None
+    times = []
+    for store in reader.recordings():
+        for chunk in reader.stream(store=store).to_chunks():
+            if chunk.entity_path.endswith("/events/impact"):
+                batch = chunk.to_record_batch()
+                if timeline in batch.schema.names:
+                    col = batch.column(timeline)
+                    times += [v for v in col.cast(pa.int64()).to_pylist() if v is not None]
+    return (timeline, min(times)) if times else None
+
+
+#: Runs on each recording page once the viewer in the frame before it has loaded its file: puts
+#: the time cursor of the open recording at the frame's ``data-cursor-time`` on
+#: ``data-cursor-timeline``, the play state left as the stored layout has it (paused). The viewer's
+#: handle takes and answers encoded protocol buffers of Rerun's viewer-control interface
+#: (``rerun.viewer_control.v1alpha1``); the few fields used are named where they are built or read.
+#: Silent when the viewer never starts or answers something else.
+_CURSOR_JS = """
+  (function (frame) {
+    const timeline = frame.dataset.cursorTimeline, at = frame.dataset.cursorTime;
+    if (!timeline || at === undefined || typeof BigInt !== "function") return;
+    const target = BigInt.asIntN(64, BigInt(at));
+    const utf8 = new TextEncoder(), text = new TextDecoder();
+    const varint = (n) => {
+      n = BigInt.asUintN(64, BigInt(n));
+      const out = [];
+      while (n > 127n) { out.push(Number(n & 127n) | 128); n >>= 7n; }
+      out.push(Number(n));
+      return out;
+    };
+    const field = (num, bytes) => [...varint(num * 8 + 2), ...varint(bytes.length), ...bytes];
+    const fields = (bytes) => {  // field number -> its values: BigInt (varint) or bytes
+      const out = {};
+      let i = 0;
+      const next = () => {
+        let v = 0n, shift = 0n, c;
+        do {
+          if (i >= bytes.length) throw new RangeError("truncated message");
+          c = bytes[i++]; v |= BigInt(c & 127) << shift; shift += 7n;
+        } while (c & 128);
+        return v;
+      };
+      while (i < bytes.length) {
+        const key = Number(next()), type = key & 7;
+        let v;
+        if (type === 0) v = next();
+        else if (type === 2) { const n = Number(next()); v = bytes.subarray(i, i + n); i += n; }
+        else if (type === 1 || type === 5) { const n = type === 1 ? 8 : 4; v = bytes.subarray(i, i + n); i += n; }
+        else throw new RangeError("wire type " + type);
+        (out[key >> 3] = out[key >> 3] || []).push(v);
+      }
+      return out;
+    };
+    const empty = new Uint8Array(0);
+    const one = (m, f) => (m[f] || [])[0];
+    const sub = (m, f) => fields(one(m, f) || empty);
+    const str = (b) => (b ? text.decode(b) : "");
+    // GetViewerStateResponse: 2 active recording, 3 recordings. ViewerRecording: 1 store id,
+    // 2 timelines {1 timeline {1 name}, 3 time range {1 min, 2 max}}, 3 time cursor {1 timeline
+    // {1 name}, 3 time {1 value}}. Null until the recording holds the target time and its time
+    // cursor is on the layout's timeline (the stored layout is in force).
+    const where = (handle) => {
+      const state = fields(handle.viewer_state());
+      const store = str(one(state, 2));
+      const rec = (state[3] || []).map(fields).find((r) => str(one(r, 1)) === store);
+      const line = rec && (rec[2] || []).map(fields).find((t) => str(one(sub(t, 1), 1)) === timeline);
+      if (!line || !line[3]) return null;
+      const range = sub(line, 3);
+      if (target < BigInt.asIntN(64, one(range, 1) || 0n) || target > BigInt.asIntN(64, one(range, 2) || 0n)) return null;
+      const cursor = sub(rec, 3);
+      if (str(one(sub(cursor, 1), 1)) !== timeline) return null;
+      return {store: store, at: cursor[3] ? BigInt.asIntN(64, one(sub(cursor, 3), 1) || 0n) : null};
+    };
+    let polls = 0, sent = 0, since = 0;
+    const timer = setInterval(() => {
+      if (++polls > 2400) return clearInterval(timer);  // ten minutes
+      let handle = null;
+      try { handle = frame.contentWindow && frame.contentWindow._handle; } catch (e) { return clearInterval(timer); }
+      if (!handle || typeof handle.viewer_state !== "function" || typeof handle.viewer_control !== "function") return;
+      try {
+        if (typeof handle.has_panicked === "function" && handle.has_panicked()) return clearInterval(timer);
+        const now = where(handle);
+        if (!now || (sent && polls - since < 4)) return;
+        // placed (and still there a second later): done; otherwise (re)place it, three times at most
+        if (now.at === target && sent) return clearInterval(timer);
+        if (sent >= 3) return clearInterval(timer);
+        sent += 1;
+        since = polls;
+        // ViewerControlRequest 6 set_time_cursor: 1 store id, 2 timeline {1 name}, 3 time {1 value};
+        // no play state, so the layout's stays.
+        const request = field(6, [...field(1, utf8.encode(now.store)), ...field(2, field(1, utf8.encode(timeline))),
+                                  ...field(3, [...varint(8), ...varint(target)])]);
+        Promise.resolve(handle.viewer_control(new Uint8Array(request))).catch(() => {});
+      } catch (e) {
+        clearInterval(timer);
+      }
+    }, 250);
+  })(frame);"""
+
+
+def _recording_page(rel: str, title: str, cursor: tuple[str, int] | None = None) -> str:
     """A page holding one recording in the web viewer, as wide as the window (the sidebar goes on
-    these pages) and as tall as the window less the title."""
+    these pages) and as tall as the window less the title; with ``cursor`` (:func:`impact_cursor`),
+    the viewer's time cursor goes there once the file has loaded."""
     url = f"../recordings/{rel}"  # pages live in recordings-pages/, the files in recordings/
+    if cursor is None:
+        where, attrs, script = "drag the time cursor to 0 for impact, or press play", "", ""
+    else:
+        where = (f"the time cursor goes to impact (<code>{html.escape(cursor[0])}</code> = {cursor[1]}) once the file "
+                 "has loaded; press play to run the serve")
+        attrs = f' data-cursor-timeline="{html.escape(cursor[0])}" data-cursor-time="{int(cursor[1])}"'
+        script = _CURSOR_JS
     return f"""# {title}
 
 <p class="viewer-note">The Rerun recording <code>{html.escape(rel)}</code> of this build in the Rerun web viewer
 ({html.escape(_viewer_version())}, served with this site), in the layout stored in the file. Drag to orbit, scroll
-to zoom; drag the time cursor to 0 for impact, or press play (the time panel opens from the bottom bar).
+to zoom; {where} (the time panel opens from the bottom bar).
 <a class="viewer-full" href="{html.escape(viewer_url("../../recordings/" + rel))}">Open in a window of its own</a> ·
 download <a href="{url}" download>{html.escape(rel)}</a> (open it with <code>rerun {html.escape(Path(rel).name)}</code>,
 viewer 0.41 or newer) · <a href="../index.html">back to the contents</a></p>
 
-<iframe class="rerun-viewer" data-rrd="{url}" title="Rerun viewer: {html.escape(rel)}" allowfullscreen
+<iframe class="rerun-viewer" data-rrd="{url}"{attrs} title="Rerun viewer: {html.escape(rel)}" allowfullscreen
   src="about:blank"></iframe>
 <script>
   (function () {{
@@ -540,7 +669,7 @@ viewer 0.41 or newer) · <a href="../index.html">back to the contents</a></p>
     const rrd = new URL(frame.dataset.rrd, location.href).href;
     const src = "../{VIEWER_DIR}/index.html?{VIEWER_QUERY}&url=" + encodeURIComponent(rrd);
     document.querySelector("a.viewer-full").href = src;
-    frame.src = src;
+    frame.src = src;{script}
   }})();
 </script>
 """
@@ -810,7 +939,8 @@ def build_site(out, *, cache=None, progress=None, strict: bool = False) -> SiteB
     for rel in recordings:
         name = "recordings-pages/" + rel[:-4].replace("/", "-")
         mode, stem = (rel.split("/")[0], Path(rel).stem) if "/" in rel else ("", Path(rel).stem)
-        _write_if_changed(src / f"{name}.md", _recording_page(rel, f"Recording {stem} ({mode} mode)" if mode else f"Recording {stem}"))
+        title = f"Recording {stem} ({mode} mode)" if mode else f"Recording {stem}"
+        _write_if_changed(src / f"{name}.md", _recording_page(rel, title, impact_cursor(rec / rel)))
         rec_pages.append(name)
     pages += rec_pages + [f"notebooks/{n[:-6]}" for n in notebooks]
     table1 = (art["paper"] / "tables" / "table1.md").read_text(encoding="utf-8")

@@ -44,6 +44,8 @@ CHROMIUM = next((shutil.which(n) for n in ("chromium", "chromium-browser", "chro
 #: A recording counts as shown when the viewer's canvas has this many distinct colours.
 MIN_COLOURS = 64
 VIEWER_TIMEOUT = 60.0  # s; the goal is 20 s per recording (reported, not asserted: no timed assertions)
+#: The whole file decoded (the time cursor is placed then); a loaded 2-core machine takes about 2 min.
+LOAD_TIMEOUT = 240.0  # s
 
 
 @pytest.fixture(scope="session")
@@ -582,6 +584,81 @@ def _views_shown(browser) -> set:
     return bytes(raw).decode("utf-8", errors="replace")
 
 
+def _pb_fields(buf: bytes) -> dict[int, list]:
+    """The fields of one protocol-buffer message: field number -> its values (int for a varint,
+    bytes otherwise), read by the wire format's rules."""
+    out, i = {}, 0
+
+    def varint():
+        nonlocal i
+        v = shift = 0
+        while True:
+            c = buf[i]
+            i += 1
+            v |= (c & 0x7F) << shift
+            shift += 7
+            if c < 0x80:
+                return v
+
+    while i < len(buf):
+        key = varint()
+        kind = key & 7
+        if kind == 0:
+            v = varint()
+        elif kind in (1, 2, 5):
+            n = varint() if kind == 2 else 8 if kind == 1 else 4
+            v, i = buf[i:i + n], i + n
+        else:
+            raise ValueError(f"protocol-buffer wire type {kind}")
+        out.setdefault(key >> 3, []).append(v)
+    return out
+
+
+def _viewer_cursor(browser):
+    """The open recording's time cursor as the web viewer reports it: (timeline, time, play state)
+    from its state (``GetViewerStateResponse`` of ``rerun.viewer_control.v1alpha1``: 2 the active
+    recording, 3 the recordings, 7 what is still loading; a recording's 3 is its time cursor
+    {1 timeline {1 name}, 3 time {1 int64}}, 5 its play state), or None while the file loads."""
+    state = _pb_fields(bytes(browser.eval(
+        "Array.from(document.querySelector('iframe.rerun-viewer').contentWindow._handle.viewer_state())")))
+    if 7 in state:
+        return None
+    active = state.get(2, [b""])[0]
+    rec = next((r for r in map(_pb_fields, state.get(3, [])) if r.get(1, [b""])[0] == active), None)
+    if rec is None or 3 not in rec:
+        return None
+    cursor = _pb_fields(rec[3][0])
+    if 3 not in cursor:
+        return None
+    name = _pb_fields(cursor.get(1, [b""])[0]).get(1, [b""])[0].decode()
+    t = _pb_fields(cursor[3][0]).get(1, [0])[0]
+    return name, t - (1 << 64) if t >= 1 << 63 else t, rec.get(5, [0])[0]
+
+
+def _impact_in_file(path) -> tuple[int, int, int]:
+    """From the ``.rrd`` at ``path``: the impact markers' time on ``time_to_impact`` (ns; one value
+    when the serves line up there), the spacing to the last sample before it (ns), and the play
+    state the stored layout's time panel asks for."""
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    rd = RrdReader(path)
+    (bp,) = rd.blueprints()
+    play = [v for ch in rd.stream(store=bp).to_chunks() if ch.entity_path == "/time_panel"
+            for row in ch.to_record_batch().to_pylist() for v in row.get("TimePanelBlueprint:play_state") or []]
+    impacts, times = set(), set()
+    for store in rd.recordings():
+        for ch in rd.stream(store=store).to_chunks():
+            batch = ch.to_record_batch()
+            if "time_to_impact" in batch.schema.names:
+                values = batch.column("time_to_impact").cast(pa.int64()).to_pylist()
+                times.update(values)
+                if ch.entity_path.endswith("/events/impact"):
+                    impacts.update(values)
+    (impact,) = impacts
+    return impact, impact - max(t for t in times if t < impact), play[-1]
+
+
 #: The recordings the viewer is watched on until it shows them: one file of several serves and one of
 #: a single serve, one of each mode. Every file of one kind carries the same stored layout
 #: (servelib.recording.build_blueprint depends only on the serves and the chain); the other
@@ -644,9 +721,23 @@ def test_viewer_shows_the_stored_layout(served, browser):
             if not missing or time.monotonic() - t0 > VIEWER_TIMEOUT:
                 break
             browser.drain(1.0)
-        report[rel] = (shown, colours, round(spread, 1), f"{len(stored) - len(missing)} of {len(stored)} views")
+        impact, step, paused = _impact_in_file(build.out / "recordings" / rel)
+        cursor = _viewer_cursor(browser)
+        while not (cursor and cursor[0] == "time_to_impact" and abs(cursor[1] - impact) <= step):
+            if time.monotonic() - t0 > LOAD_TIMEOUT:
+                break
+            browser.drain(0.5)
+            cursor = _viewer_cursor(browser)
+        at = time.monotonic() - t0
+        browser.drain(0.5)
+        later = _viewer_cursor(browser)
+        report[rel] = (shown, colours, round(spread, 1), f"{len(stored) - len(missing)} of {len(stored)} views",
+                       f"cursor {cursor} at {at:.0f} s")
         assert shown is not None, f"{rel}: no recording frame within {VIEWER_TIMEOUT} s ({colours} colours)"
         assert len(stored) >= 20 and not missing, f"{rel}: the viewer does not show the stored layout: {missing[:5]}"
+        assert cursor and cursor[0] == "time_to_impact" and abs(cursor[1] - impact) <= step, \
+            f"{rel}: the time cursor is at {cursor}, not at impact ({impact} ns within one sample, {step} ns)"
+        assert later == cursor and cursor[2] == paused, f"{rel}: the cursor moves on ({cursor} -> {later}): not paused"
         assert not browser.failed_requests(), (rel, browser.failed_requests())
         errors = browser.errors()
         assert not errors, (rel, errors)
@@ -655,4 +746,4 @@ def test_viewer_shows_the_stored_layout(served, browser):
                 with urllib.request.urlopen(urllib.request.Request(href.split("#")[0], method="HEAD"), timeout=10) as r:
                     assert r.status == 200, href
         assert not browser.outside_requests(), (rel, browser.outside_requests())
-    print("\n[site] first frame per recording (s, colours, pixel spread):", report)
+    print("\n[site] first frame per recording (s, colours, pixel spread), time cursor:", report)
