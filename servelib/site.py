@@ -613,7 +613,7 @@ _CURSOR_JS = """
       if (str(one(sub(cursor, 1), 1)) !== timeline) return null;
       return {store: store, at: cursor[3] ? BigInt.asIntN(64, one(sub(cursor, 3), 1) || 0n) : null};
     };
-    let polls = 0, sent = 0, since = 0;
+    let polls = 0, ready = 0, sent = 0, since = 0;
     const timer = setInterval(() => {
       if (++polls > 2400) return clearInterval(timer);  // ten minutes
       let handle = null;
@@ -622,16 +622,18 @@ _CURSOR_JS = """
       try {
         if (typeof handle.has_panicked === "function" && handle.has_panicked()) return clearInterval(timer);
         const now = where(handle);
-        if (!now || (sent && polls - since < 4)) return;
+        ready = now ? ready + 1 : 0;
+        if (ready < 2 || (sent && polls - since < 4)) return;
         // placed (and still there a second later): done; otherwise (re)place it, three times at most
         if (now.at === target && sent) return clearInterval(timer);
         if (sent >= 3) return clearInterval(timer);
         sent += 1;
         since = polls;
-        // ViewerControlRequest 6 set_time_cursor: 1 store id, 2 timeline {1 name}, 3 time {1 value};
-        // no play state, so the layout's stays.
-        const request = field(6, [...field(1, utf8.encode(now.store)), ...field(2, field(1, utf8.encode(timeline))),
-                                  ...field(3, [...varint(8), ...varint(target)])]);
+        // ViewerControlRequest 6 set_time_cursor: 1 store id, 3 time {1 value}. No timeline (2): the
+        // active one is the layout's already, and naming it again would make the viewer switch to
+        // it anew, which drops the layout's time selection while that is still coming in. No play
+        // state (4): the layout's (paused) stays.
+        const request = field(6, [...field(1, utf8.encode(now.store)), ...field(3, [...varint(8), ...varint(target)])]);
         Promise.resolve(handle.viewer_control(new Uint8Array(request))).catch(() => {});
       } catch (e) {
         clearInterval(timer);

@@ -747,3 +747,44 @@ def test_viewer_shows_the_stored_layout(served, browser):
                     assert r.status == 200, href
         assert not browser.outside_requests(), (rel, browser.outside_requests())
     print("\n[site] first frame per recording (s, colours, pixel spread), time cursor:", report)
+
+
+#: Stand-ins for the viewer's index.html in a recording page's frame: one whose viewer never starts
+#: (no handle), one whose handle answers a state that is no protocol buffer and refuses every request.
+_NO_VIEWER = {
+    "no handle": "<!doctype html><title>no viewer</title><p>no viewer</p>",
+    "a handle answering nonsense": "<!doctype html><title>odd viewer</title><script>window._handle = {"
+    "viewer_state: () => new Uint8Array([255, 255, 255]), viewer_control: () => Promise.reject(new Error('refused'))};"
+    "</script>",
+}
+
+
+def test_recording_page_stays_quiet_without_a_working_viewer(served, browser):
+    """The cursor script of a recording page leaves no console error and no uncaught exception when
+    the viewer in its frame never starts, or answers nonsense (the frame's index.html answered by
+    the browser with a stand-in while the page's script polls it)."""
+    base, _ = served
+    page = base + "recordings-pages/" + VIEWER_RECORDINGS[1][:-4].replace("/", "-") + ".html"
+    browser.send("Fetch.enable", patterns=[{"urlPattern": "*/rerun-viewer/index.html*"}])
+    seen = {}
+    try:
+        for kind, body in _NO_VIEWER.items():
+            browser.events.clear()
+            browser.send("Page.navigate", url=page)
+            answered, deadline = False, time.monotonic() + 30
+            while not answered and time.monotonic() < deadline:
+                browser.drain(0.2)
+                for e in [e for e in browser.events if e.get("method") == "Fetch.requestPaused"]:
+                    browser.send("Fetch.fulfillRequest", requestId=e["params"]["requestId"], responseCode=200,
+                                 responseHeaders=[{"name": "Content-Type", "value": "text/html"}],
+                                 body=base64.b64encode(body.encode()).decode())
+                    browser.events.remove(e)
+                    answered = True
+            browser.drain(3.0)  # the script polls four times a second
+            shown = browser.eval("document.querySelector('iframe.rerun-viewer').contentDocument.title")
+            seen[kind] = (answered, shown, browser.errors())
+    finally:
+        browser.send("Fetch.disable")
+    for kind, (answered, shown, errors) in seen.items():
+        assert answered and shown in ("no viewer", "odd viewer"), (kind, answered, shown)
+        assert not errors, (kind, errors)
