@@ -551,9 +551,10 @@ def impact_cursor(rrd: Path) -> tuple[str, int] | None:
     return (timeline, min(times)) if times else None
 
 
-#: Runs on each recording page once the viewer in the frame before it has loaded its file: puts
-#: the time cursor of the open recording at the frame's ``data-cursor-time`` on
-#: ``data-cursor-timeline``, the play state left as the stored layout has it (paused). The viewer's
+#: Runs on each recording page: once the viewer in the frame before it holds the frame's
+#: ``data-cursor-time`` on ``data-cursor-timeline`` and shows that timeline (the stored layout is in
+#: force), puts the time cursor of the open recording there, the play state left as the stored
+#: layout has it (paused), and checks a second later that it stayed (three tries). The viewer's
 #: handle takes and answers encoded protocol buffers of Rerun's viewer-control interface
 #: (``rerun.viewer_control.v1alpha1``); the few fields used are named where they are built or read.
 #: Silent when the viewer never starts or answers something else.
