@@ -780,8 +780,12 @@ def test_recording_page_stays_quiet_without_a_working_viewer(served, browser):
                                  body=base64.b64encode(body.encode()).decode())
                     browser.events.remove(e)
                     answered = True
+            title = ("(() => { const d = document.querySelector('iframe.rerun-viewer').contentDocument; "
+                     "return d ? d.title : ''; })()")
+            while answered and not browser.eval(title) and time.monotonic() < deadline:
+                browser.drain(0.2)
             browser.drain(3.0)  # the script polls four times a second
-            shown = browser.eval("document.querySelector('iframe.rerun-viewer').contentDocument.title")
+            shown = browser.eval(title)
             seen[kind] = (answered, shown, browser.errors())
     finally:
         browser.send("Fetch.disable")
