@@ -617,12 +617,10 @@ def _pb_fields(buf: bytes) -> dict[int, list]:
 def _viewer_cursor(browser):
     """The open recording's time cursor as the web viewer reports it: (timeline, time, play state)
     from its state (``GetViewerStateResponse`` of ``rerun.viewer_control.v1alpha1``: 2 the active
-    recording, 3 the recordings, 7 what is still loading; a recording's 3 is its time cursor
-    {1 timeline {1 name}, 3 time {1 int64}}, 5 its play state), or None while the file loads."""
+    recording, 3 the recordings; a recording's 3 is its time cursor {1 timeline {1 name}, 3 time
+    {1 int64}}, 5 its play state), or None while there is none."""
     state = _pb_fields(bytes(browser.eval(
         "Array.from(document.querySelector('iframe.rerun-viewer').contentWindow._handle.viewer_state())")))
-    if 7 in state:
-        return None
     active = state.get(2, [b""])[0]
     rec = next((r for r in map(_pb_fields, state.get(3, [])) if r.get(1, [b""])[0] == active), None)
     if rec is None or 3 not in rec:
