@@ -92,6 +92,19 @@ def trunk_segment(model: ChainModel) -> str:
     return spec.string("chain.trunk", TRUNKS) if "chain.trunk" in spec else PAPER_TRUNK
 
 
+#: de Leva's (1996) segments a chain's pelvis may be (``data/body.toml`` ``de_leva.<name>``):
+#: ``lower_trunk`` = OMPH-MIDH (omphalion to mid-hip).
+PELVES = ("lower_trunk",)
+
+
+def pelvis_segment(model: ChainModel) -> str | None:
+    """The de Leva segment (:data:`PELVES`) of ``model``'s first body when its chain file states
+    ``chain.pelvis`` (that body is then a pelvis of length ``lengths.pelvis`` below the torso, and
+    the torso is the trunk less it), else ``None``."""
+    spec = load_chain(model.name)
+    return spec.string("chain.pelvis", PELVES) if "chain.pelvis" in spec else None
+
+
 # --------------------------------------------------------------------------------------------------
 # Parameters
 # --------------------------------------------------------------------------------------------------
@@ -184,10 +197,12 @@ class BodyParams:
         """
         d = data if data is not None else load("body")
         L = model.lengths
-        anatomical = tuple(model.bodies) == ANATOMICAL_BODIES
+        pelvis = pelvis_segment(model)
+        anatomical = tuple(model.bodies) == ANATOMICAL_BODIES or (
+            pelvis is not None and tuple(model.bodies) == ("pelvis",) + ANATOMICAL_BODIES)
         if tuple(model.bodies) != BODIES and not anatomical:
-            raise InputError(f"model.bodies must be {BODIES} (the paper's) or {ANATOMICAL_BODIES} (anatomical), "
-                             f"got {tuple(model.bodies)}")
+            raise InputError(f"model.bodies must be {BODIES} (the paper's), {ANATOMICAL_BODIES} (anatomical) or "
+                             f"the anatomical ones after a 'pelvis' (chain.pelvis), got {tuple(model.bodies)}")
         if sex not in SEXES:
             raise InputError(f"sex must be one of {SEXES}, got {sex!r}")
         table = "de_leva" if sex == "male" else "de_leva_female"
@@ -226,8 +241,11 @@ class BodyParams:
         c_sg = np.array([0.5 * Lc, 0.0, 0.0])
         I_sg = np.diag([m_sg * r_sg**2, m_sg * Lc**2 / 12, m_sg * Lc**2 / 12])
 
-        # -- torso: trunk + head + opposite arm - shoulder girdle -----------------------------------
-        Lt = L["torso"]
+        # -- torso: trunk + head + opposite arm - shoulder girdle (- the pelvis) --------------------
+        # built about the hip; with a pelvis the torso frame is L_pelvis above it and the trunk
+        # spans L_pelvis + L_torso
+        Lp = L["pelvis"] if pelvis is not None else 0.0
+        Lt = L["torso"] + Lp
         parts = []  # (mass, com in torso frame, inertia about own com in torso frame)
         m_tr, _, f_tr, r_tr = seg(trunk_segment(model))  # de Leva's trunk length is replaced by L_torso
         # cranial end (CERV or SUPR) at the sternal-notch height Lt, MIDH at the hip: CM at (1 - f) Lt
@@ -249,7 +267,14 @@ class BodyParams:
         # the shoulder girdle (racket side) is inside de Leva's trunk: remove it (negative part:
         # its mass and its central inertia are both taken out)
         parts.append((-m_sg, np.array([0.0, 0.0, Lt]) + c_sg, -I_sg))
+        lead = []
+        if pelvis is not None:  # de Leva's lower trunk, cranial end at the lumbar joint: out of the trunk
+            m_p, _, f_p, r_p = seg(pelvis)
+            pelvis_part = (m_p, np.array([0.0, 0.0, (1.0 - f_p) * Lp]), diag(m_p, Lp, r_p, (1, 0, 2)))
+            parts.append((-m_p, pelvis_part[1], -pelvis_part[2]))
+            lead = [pelvis_part]
         m_torso, c_torso, I_torso = _combine(parts)
+        c_torso = c_torso - np.array([0.0, 0.0, Lp])
 
         if anatomical:
             segments = _anatomical_segments(seg, diag, L, scale)
@@ -295,15 +320,16 @@ class BodyParams:
         I_rkt = tw * np.outer(t_ax, t_ax) + I_swing * np.outer(w_ax, w_ax) + (I_swing + tw) * np.outer(n_ax, n_ax)
 
         g = d.array("gravity.g", "m/s^2", (3,), -20.0, 20.0)
-        masses = np.array([m_torso, m_sg] + [p[0] for p in segments] + [m_r])
-        inertia = np.array([I_torso, I_sg] + [p[2] for p in segments] + [I_rkt])
+        masses = np.array([p[0] for p in lead] + [m_torso, m_sg] + [p[0] for p in segments] + [m_r])
+        inertia = np.array([p[2] for p in lead] + [I_torso, I_sg] + [p[2] for p in segments] + [I_rkt])
         for k, (m_k, I_k) in enumerate(zip(masses, inertia)):  # the lumped bodies must be rigid bodies
             ev = np.linalg.eigvalsh(0.5 * (I_k + I_k.T))
             if not m_k > 0 or ev[0] <= 0 or ev[0] + ev[1] < ev[2] * (1 - 1e-9):
                 raise DataFileError(f"{d.path.name}: the lumped {model.bodies[k]} (mass {m_k:.4g} kg, principal moments "
                                     f"{np.round(ev, 6).tolist()} kg m^2) is not a rigid body: need mass > 0, "
                                     "moments > 0 and each moment <= the sum of the other two")
-        return cls(masses=masses, com_local=np.array([c_torso, c_sg] + [p[1] for p in segments] + [c_rkt]),
+        return cls(masses=masses, com_local=np.array([p[1] for p in lead] + [c_torso, c_sg] + [p[1] for p in segments]
+                                                     + [c_rkt]),
                    inertia_local=inertia, g=g, subject=f"{sex}, {stature:.2f} m, {M:.0f} kg (de Leva 1996)")
 
 
