@@ -279,3 +279,14 @@ def test_impact_posture_ik_reaches_the_serves_targets(body16):
         assert np.all(r.q >= p.lower - 1e-12) and np.all(r.q <= p.upper + 1e-12)
         assert np.all(r.q[14:] == p.q_ref[14:])
         assert p.hip_lower - 1e-12 <= r.hip_height <= p.hip_upper + 1e-12
+
+
+def test_a_travel_out_of_range_is_refused_by_name():
+    from servelib.errors import InputError
+
+    with pytest.raises(InputError, match="travel_y"):
+        hipdrive.HipDrive(h_start=0.9, h_impact=1.2, travel=(0.0, 2.5))
+    with pytest.raises(InputError, match="travel"):
+        hipdrive.HipDrive(h_start=0.9, h_impact=1.2, travel=(0.0, 0.1, 0.2))
+    d = hipdrive.HipDrive(h_start=0.9, h_impact=1.2)     # no travel: a vertical drive, as before
+    assert np.all(d.a_root(np.linspace(0.0, 0.4, 9), 0.4)[:, :2] == 0.0) and "travel_m" not in d.as_dict(0.4)
