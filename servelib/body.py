@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from servelib.dynamics import SEXES, BodyParams, trunk_segment
+from servelib.dynamics import SEXES, BodyParams, pelvis_segment, trunk_segment
 from servelib.errors import InputError, check_range
 from servelib.kinematics import CHAIN_ORDER, ChainModel, Joint, load_chain
 from servelib.params import load
@@ -98,24 +98,33 @@ def length_factors(player: Player, model: ChainModel | None = None) -> dict:
     ``H / H_subject`` times, for a woman, ``(l_F / H_F) / (l_M / H_M)`` with ``l`` the de Leva
     (1996, Table 4) length of the segment(s) the chain length is proportioned on
     (:data:`LENGTH_SEGMENTS`) and ``H_F``, ``H_M`` the samples' statures. The racket keeps 1.
-    ``model``: the chain whose lengths are meant (default the paper's, ``paper12``).
+    ``model``: the chain whose lengths are meant (default the paper's, ``paper12``). On a chain
+    with a pelvis (``chain.pelvis``) the pelvis is proportioned on its segment and the torso on the
+    trunk less it.
     """
     d = load("body")
     k = player.height / d.number("subject.stature", "m", 1.0, 2.5)
     names = (("torso", "clavicle", "distal_arm", "hand") if model is None
              else tuple(n for n in model.lengths if n not in EQUIPMENT))
     out = {"racket": 1.0, "hip_height": k}
+    pelvis = None if model is None else pelvis_segment(model)
     for name in names:
-        segs = LENGTH_SEGMENTS.get(name)
+        segs, less = LENGTH_SEGMENTS.get(name), ()
         if name == "torso" and model is not None:
             segs = (trunk_segment(model),)
+            less = () if pelvis is None else (pelvis,)
+        if name == "pelvis" and pelvis is not None:
+            segs = (pelvis,)
         if segs is None or player.sex == "male":
             out[name] = k
             continue
 
         def per_stature(table):
             ref = d.number(f"{table}.reference_stature", "m", 1.0, 2.5)
-            return sum(d.number(f"{table}.{s}.length", "m", 0.0, 1.0, lo_open=True) for s in segs) / ref
+            length = sum(d.number(f"{table}.{s}.length", "m", 0.0, 1.0, lo_open=True) for s in segs)
+            for s in less:
+                length = length - d.number(f"{table}.{s}.length", "m", 0.0, 1.0, lo_open=True)
+            return length / ref
 
         out[name] = k * per_stature("de_leva_female") / per_stature("de_leva")
     return out

@@ -290,3 +290,27 @@ def test_a_travel_out_of_range_is_refused_by_name():
         hipdrive.HipDrive(h_start=0.9, h_impact=1.2, travel=(0.0, 0.1, 0.2))
     d = hipdrive.HipDrive(h_start=0.9, h_impact=1.2)     # no travel: a vertical drive, as before
     assert np.all(d.a_root(np.linspace(0.0, 0.4, 9), 0.4)[:, :2] == 0.0) and "travel_m" not in d.as_dict(0.4)
+
+
+def test_a_womans_pelvis_and_thorax_are_proportioned_on_their_segments(body16):
+    """For a woman the pelvis scales as de Leva's female over male lower trunk (per stature) and
+    the thorax as the SUPR-MIDH trunk less the lower trunk; a man's lengths all scale with stature."""
+    from servelib import body as player_body
+
+    model, _ = body16
+    d = load("body")
+    H = 1.70
+    k = H / d.number("subject.stature", "m")
+
+    def per_stature(table, *segs, less=()):
+        ln = sum(d.number(f"{table}.{s}.length", "m") for s in segs) - sum(d.number(f"{table}.{s}.length", "m")
+                                                                            for s in less)
+        return ln / d.number(f"{table}.reference_stature", "m")
+
+    f = player_body.length_factors(player_body.Player(height=H, mass=60.0, sex="female"), model)
+    assert f["pelvis"] == pytest.approx(k * per_stature("de_leva_female", "lower_trunk")
+                                        / per_stature("de_leva", "lower_trunk"), rel=1e-12)
+    assert f["torso"] == pytest.approx(k * per_stature("de_leva_female", "trunk_supr", less=("lower_trunk",))
+                                       / per_stature("de_leva", "trunk_supr", less=("lower_trunk",)), rel=1e-12)
+    m = player_body.length_factors(player_body.Player(height=H, mass=70.0), model)
+    assert m["pelvis"] == m["torso"] == pytest.approx(k, rel=1e-15)
