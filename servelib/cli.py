@@ -128,6 +128,9 @@ def _serve_parser(sub) -> None:
     v.add_argument("--chain", help="chain model of data/chains/ (paper12, arm14; default paper12)")
     v.add_argument("--law", help="trajectory law (paper)")
     v.add_argument("--T", dest="T", type=float, help="swing duration (s; default: the law's choice)")
+    v.add_argument("--posture", action="append", metavar="NAME=DEG",
+                   help="a stated impact angle in place of the chain's (NAME of data/chains/<chain>.toml "
+                        "[ik.inputs], e.g. wrist_flexion; deg, inside the joint's range of motion); repeat for several")
     v.add_argument("--name", help="label of the design (file-name characters)")
     v.add_argument("--kind", help="figure style: flat, slice or kick (default: from the spin)")
     v.add_argument("--no-figures", dest="figures", action="store_false", help="skip the figures")

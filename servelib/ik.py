@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from servelib.errors import InputError, SolverError, as_finite_array, check_range
+from servelib.errors import DataFileError, InputError, SolverError, as_finite_array, check_range
 from servelib.impact import ImpactParams, RacketAtImpact, racket_from_ball
 from servelib.kinematics import (DEFAULT_CHAIN, N_JOINTS, ChainModel, check_q, forward_kinematics, head_jacobian,
                                  load_chain, perp_basis, to_body)
@@ -236,15 +236,19 @@ class IKParams:
         return cls(**kw)
 
     @classmethod
-    def for_model(cls, model: ChainModel, **overrides) -> "IKParams":
+    def for_model(cls, model: ChainModel, posture: dict | None = None, **overrides) -> "IKParams":
         """The IK settings of ``model``'s chain: :meth:`from_data` for a chain whose per-joint inputs
         are the paper's (``chain.inputs = "paper"``, ``paper12``: bit for bit the same), else the
         chain file's ``[limits]``, ``[ik]`` and ``[ik.hip]`` (the hip bounds relative to the
         model's standing hip height ``model.standing_hip``, so a scaled player's chain gets scaled
         bounds; ``r_hip_B[2]`` for a model without one) with the numerical settings of
-        ``data/ik.toml`` ([tolerance], [starts])."""
+        ``data/ik.toml`` ([tolerance], [starts]). The stated impact posture of the file
+        (:func:`posture_inputs`) is held exactly: each of its joints is fixed at its value, or at
+        ``posture[name]`` (deg) when given."""
         spec = load_chain(model.name)
         if spec.string("chain.inputs", ("paper", "chain")) == "paper":
+            if posture:
+                raise InputError(f"chain {model.name!r} states no posture inputs at impact, got {sorted(posture)}")
             return cls.from_data(model.convention, **overrides)
         d = load("ik")
         n = model.n_joints
@@ -264,8 +268,104 @@ class IKParams:
             hip_weight=spec.number("ik.hip.weight", "1/m^2", 0.0, 1e6),
             **_numerical_settings(d),
         )
+        _hold_posture(kw, posture_inputs(model.name), posture, spec)
         kw.update(overrides)
         return cls(**kw)
+
+
+@dataclass(frozen=True)
+class PostureInput:
+    """One stated angle of the impact posture (a chain file's ``[ik.inputs]``): the IK holds its
+    joint at ``value_deg`` and does not vary it.
+
+    Attributes
+    ----------
+    name : str
+        The key (``wrist_flexion``), also the request key ``posture.<name>``.
+    joint : int
+        Joint number (1-based, chain order).
+    label : str
+        The joint's label.
+    value_deg : float
+        The stated angle, deg.
+    lower_deg, upper_deg : float
+        The joint's range of motion (``[limits]``), deg: the values a request may state.
+    origin, source : str
+        Where ``value_deg`` comes from (``paper`` / ``literature`` / ``assumption``) and why.
+    """
+
+    name: str
+    joint: int
+    label: str
+    value_deg: float
+    lower_deg: float
+    upper_deg: float
+    origin: str
+    source: str
+
+
+def posture_inputs(chain: str) -> dict:
+    """The stated impact posture of chain ``chain`` (``data/chains/<chain>.toml`` ``[ik.inputs]``,
+    the joints in ``[ik.input_joints]``): ``{name: PostureInput}`` in file order; empty for a chain
+    that states none (``paper12``: its inputs are ``data/ik.toml``'s, which state none)."""
+    spec = load_chain(chain)
+    if spec.string("chain.inputs", ("paper", "chain")) == "paper":
+        return {}
+    names = [k.split(".", 2)[2] for k in spec.keys("ik.inputs.")]
+    n = len(list(dict.fromkeys(int(k.split(".")[1]) for k in spec.keys("joint."))))
+    lower = spec.array("limits.lower", "deg", (n,), -360, 360)
+    upper = spec.array("limits.upper", "deg", (n,), -360, 360)
+    labels = [spec.string(f"joint.{j}.label") for j in range(1, n + 1)]
+    out = {}
+    for name in names:
+        if f"ik.input_joints.{name}" not in spec:
+            raise DataFileError(f"{spec.path.name}: ik.inputs.{name} has no joint (ik.input_joints.{name})")
+        j = spec.integer(f"ik.input_joints.{name}", "1", 1, n)
+        if any(e.joint == j for e in out.values()):
+            raise DataFileError(f"{spec.path.name}: joint {j} is stated twice in [ik.inputs]")
+        lo, hi = float(lower[j - 1]), float(upper[j - 1])
+        e = spec.entries[f"ik.inputs.{name}"]
+        out[name] = PostureInput(name=name, joint=j, label=labels[j - 1],
+                                 value_deg=spec.number(f"ik.inputs.{name}", "deg", lo, hi), lower_deg=lo,
+                                 upper_deg=hi, origin=e.origin, source=e.source)
+    extra = sorted(set(k.split(".", 2)[2] for k in spec.keys("ik.input_joints.")) - set(names))
+    if extra:
+        raise DataFileError(f"{spec.path.name}: ik.input_joints.{extra[0]} has no value in [ik.inputs]")
+    return out
+
+
+def posture_value(e: PostureInput, value) -> float:
+    """``value`` (deg) as a float inside ``e``'s range of motion, else :class:`InputError` naming
+    ``posture.<name>``, the range and the nearest allowed value."""
+    v = float(as_finite_array(f"posture.{e.name}", value, shape=()))
+    if not e.lower_deg <= v <= e.upper_deg:
+        near = min(max(v, e.lower_deg), e.upper_deg)
+        raise InputError(f"posture.{e.name} = {v:g} deg is outside the range of motion of joint {e.joint} "
+                         f"({e.label}) [{e.lower_deg:g}, {e.upper_deg:g}] deg; the nearest allowed is "
+                         f"posture.{e.name} = {near:g} deg")
+    return v
+
+
+def _hold_posture(kw: dict, inputs: dict, posture: dict | None, spec) -> None:
+    """Fix the joints of ``inputs`` (:func:`posture_inputs`) in the IK settings ``kw`` at their
+    stated values, or at ``posture[name]`` (deg; inside the joint's range, else :class:`InputError`
+    naming the key, the range and the nearest allowed value). The file's ``ik.reference`` must
+    repeat the stated values (:class:`DataFileError` otherwise)."""
+    posture = dict(posture or {})
+    bad = sorted(set(posture) - set(inputs))
+    if bad:
+        raise InputError(f"posture.{bad[0]} is not a posture input of this chain; allowed: {', '.join(inputs) or 'none'}")
+    q_ref, fixed = np.array(kw["q_ref"], dtype=float), list(kw["fixed"])
+    for name, e in inputs.items():
+        if not np.isclose(np.rad2deg(q_ref[e.joint - 1]), e.value_deg, rtol=0.0, atol=1e-9):
+            raise DataFileError(f"{spec.path.name}: ik.reference of joint {e.joint} is "
+                                f"{np.rad2deg(q_ref[e.joint - 1]):g} deg, ik.inputs.{name} {e.value_deg:g} deg; "
+                                "they must agree")
+        v = posture_value(e, posture.get(name, e.value_deg))
+        q_ref[e.joint - 1] = np.deg2rad(float(v))
+        if e.joint not in fixed:
+            fixed.append(e.joint)
+    kw["q_ref"], kw["fixed"] = q_ref, tuple(sorted(fixed))
 
 
 def _numerical_settings(d) -> dict:

@@ -65,6 +65,7 @@ SCHEMA = {
     "player": ("height", "mass", "sex", "hand"),
     "model": ("chain", "law", "T"),
     "label": ("name", "kind"),
+    "posture": tuple(dict.fromkeys(n for c in CHAINS for n in ik.posture_inputs(c))),
 }
 
 
@@ -146,6 +147,27 @@ def _bounded(name: str, value, lo: float, hi: float, unit: str, *, lo_open: bool
         raise
 
 
+def _posture(posture, chain: str) -> dict:
+    """A request's stated impact angles (``{name: deg}``) checked against ``chain``'s posture inputs
+    (:func:`servelib.ik.posture_inputs`): each a known name and inside its joint's range of motion,
+    else :class:`InputError` naming ``posture.<name>``, the range and the nearest allowed value."""
+    inputs = ik.posture_inputs(chain)
+    if not isinstance(posture, dict):
+        raise InputError(f"posture must be a table of angles (deg) named {', '.join(inputs) or 'nothing on ' + chain}")
+    if posture and not inputs:
+        raise InputError(f"posture.{next(iter(posture))}: chain {chain!r} states no posture inputs at impact "
+                         f"(chains that do: {', '.join(c for c in allowed_chains() if ik.posture_inputs(c))})")
+    out = {}
+    for name, v in posture.items():
+        if name not in inputs:
+            raise InputError(f"posture.{name} is not a posture input of chain {chain!r}; allowed: {', '.join(inputs)}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            e = inputs[name]
+            raise InputError(f"posture.{name} must be a number (deg) in [{e.lower_deg:g}, {e.upper_deg:g}], got {v!r}")
+        out[name] = ik.posture_value(inputs[name], v)
+    return out
+
+
 def _vector(name: str, value, n: int) -> np.ndarray:
     try:
         a = np.asarray(value, dtype=float)
@@ -193,6 +215,10 @@ class ServeRequest:
     speed_given : str or None
         The speed as the request gave it when not in m/s (:func:`speed_echo`,
         ``"150 km/h (41.67 m/s)"``), echoed in ``results.json`` and the summary line.
+    posture : dict or None
+        Stated impact angles replacing the chain's (``{name: deg}``, names of
+        :func:`servelib.ik.posture_inputs`, each inside its joint's range of motion); ``None``: the
+        chain's own (``data/chains/<chain>.toml`` ``[ik.inputs]``).
     """
 
     speed: float
@@ -210,6 +236,7 @@ class ServeRequest:
     name: str = "serve"
     kind: str = ""
     speed_given: str | None = None
+    posture: dict | None = None
 
     def __post_init__(self):
         a = aero.AeroParams.from_data()
@@ -240,6 +267,8 @@ class ServeRequest:
             raise InputError(f"model chain must be one of {allowed_chains()}, got {self.chain!r}")
         if self.law not in allowed_laws():
             raise InputError(f"model law must be one of {allowed_laws()}, got {self.law!r}")
+        if self.posture is not None:
+            object.__setattr__(self, "posture", _posture(self.posture, self.chain))
         if self.T is not None:
             lo, hi = load("serve").array("request.T", "s", (2,), 0.0, 10.0)
             object.__setattr__(self, "T", _bounded("model T", self.T, lo, hi, "s"))
@@ -294,7 +323,7 @@ class ServeRequest:
                    contact=con.get("point"), contact_offset=con.get("offset"),
                    stance=d.get("stance", {}).get("offset"), player=player, chain=mod.get("chain", DEFAULT_CHAIN),
                    law=mod.get("law", "paper"), T=mod.get("T"), name=lab.get("name", "serve"),
-                   kind=lab.get("kind", ""))
+                   kind=lab.get("kind", ""), posture=d.get("posture") or None)
 
     @classmethod
     def from_toml(cls, path) -> "ServeRequest":
@@ -326,7 +355,7 @@ class ServeRequest:
                 "contact_offset": None if self.contact_offset is None else self.contact_offset.tolist(),
                 "stance": self.stance,
                 "player": self.player.as_dict(), "chain": self.chain, "law": self.law,
-                "T": self.T, "name": self.name, "kind": self.kind}
+                "T": self.T, "name": self.name, "kind": self.kind, "posture": self.posture}
 
 
 def request_path(args):
@@ -381,6 +410,18 @@ def request_tables(args) -> dict:
             tab.pop("spin_rpm", None)
             tab.pop("spin_axis", None)
         tab[k] = v
+    for item in getattr(args, "posture", None) or []:
+        name, eq, value = str(item).partition("=")
+        try:
+            deg = float(value)
+        except ValueError:
+            deg = None
+        if not eq or not name.strip() or deg is None:
+            raise InputError(f"--posture {item!r} must be NAME=DEG, e.g. --posture wrist_flexion=10")
+        tab = d.setdefault("posture", {})
+        if not isinstance(tab, dict):
+            raise InputError("request: [posture] must be a table")
+        tab[name.strip()] = deg
     return d
 
 
@@ -774,12 +815,13 @@ def check_reach(req: ServeRequest, model, r_B, params: ik.IKParams) -> None:
         raise InputError(f"contact height {r_B[2]:.2f} m is below the lowest reach {lo:.2f} m; raise it")
 
 
-def ik_params_for(player: body.Player, model=None) -> ik.IKParams:
+def ik_params_for(player: body.Player, model=None, posture: dict | None = None) -> ik.IKParams:
     """``data/ik.toml`` with the hip-height bounds scaled by stature (they are the stated subject's).
     For a ``model`` whose chain holds its own inputs: :meth:`servelib.ik.IKParams.for_model` (its hip
-    bounds are relative to the model's standing hip height, already the player's)."""
+    bounds are relative to the model's standing hip height, already the player's; its stated impact
+    posture held, with the request's ``posture`` angles in place of the chain's)."""
     if model is not None and ik.chain_inputs(model) == "chain":
-        return ik.IKParams.for_model(model)
+        return ik.IKParams.for_model(model, posture=posture)
     p = ik.IKParams.from_data()
     k = body.length_factors(player)["hip_height"]
     if k == 1.0:
@@ -803,9 +845,17 @@ def solve_posture(req: ServeRequest, model, launch: aero.ServeLaunch, params: ik
             ang = math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - float(n.group(1))))))
             miss.append(f"the face normal misses by {ang:.1f} deg")
         c = req.contact if req.contact is not None else launch.impact_point
+        stated = ik.posture_inputs(model.name)
+        held = "" if not stated else (" with " + ", ".join(f"{k} {v:g}" for k, v in _stated_posture(req, stated).items())
+                                      + " deg held")
         raise SolverError(f"{describe(req)} from the contact {_fmt_point(c)} m: no posture within the "
-                          f"ranges of motion (data/ik.toml limits) reaches it ({'; '.join(miss) or 'IK failed'}); "
+                          f"ranges of motion{held} reaches it ({'; '.join(miss) or 'IK failed'}); "
                           "move the contact over the hitting shoulder, or change the aim or spin") from exc
+
+
+def _stated_posture(req: ServeRequest, stated: dict) -> dict:
+    """The impact angles the IK holds for ``req`` (deg): the request's posture over the chain's."""
+    return {k: (req.posture or {}).get(k, e.value_deg) for k, e in stated.items()}
 
 
 #: Bisection steps of :func:`contact_fix` (the way from the stature's contact, to 1/256 of it: a few
@@ -819,7 +869,7 @@ def _contact_designs(req: ServeRequest) -> bool:
         model, side = chain_for(req)
         launch = solve_ball(req, model, side)
         check_spin(req, launch)
-        solve_posture(req, model, launch, ik_params_for(req.player, model))
+        solve_posture(req, model, launch, ik_params_for(req.player, model, req.posture))
     except ServelibError:
         return False
     return True
@@ -867,6 +917,45 @@ def contact_fix(req: ServeRequest) -> str | None:
             "the stature's contact)")
 
 
+#: Bisection steps of :func:`posture_fix` (the way from the chain's stated posture to the request's,
+#: to 1/256 of it: below the 0.1 deg the fix is printed at for a way of up to 25 deg).
+POSTURE_BISECTIONS = 8
+
+
+def _with_posture(req: ServeRequest, base: dict, s: float) -> ServeRequest:
+    """``req`` with its posture angles moved the fraction ``s`` of the way from ``base`` (deg) to the
+    request's, rounded to 0.1 deg."""
+    return dataclasses.replace(req, posture={k: round(base[k] + s * (v - base[k]), 1) for k, v in req.posture.items()})
+
+
+def posture_fix(req: ServeRequest) -> str | None:
+    """A verified way out of a request's stated posture (``req.posture``) with which no impact
+    posture reaches the contact (:func:`_contact_designs`): the posture nearest the request on the
+    straight way to the chain's stated one (:func:`servelib.ik.posture_inputs`), by bisection;
+    ``None`` when the request states no posture or the chain's own does not design either."""
+    if not req.posture:
+        return None
+    inputs = ik.posture_inputs(req.chain)
+    base = {k: inputs[k].value_deg for k in req.posture}
+    if base == req.posture or not _contact_designs(dataclasses.replace(req, posture=None)):
+        return None
+    lo, hi = 0.0, 1.0
+    for _ in range(POSTURE_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _contact_designs(_with_posture(req, base, mid)) else (lo, mid)
+    for _ in range(POSTURE_BISECTIONS):   # the printed, rounded posture must design too
+        fixed = _with_posture(req, base, lo)
+        if _contact_designs(fixed):
+            break
+        lo *= 0.9
+    else:
+        return None
+    given = ", ".join(f"posture.{k} = {v:g} deg" for k, v in fixed.posture.items())
+    flags = " ".join(f"--posture {k}={v:g}" for k, v in fixed.posture.items())
+    return (f"{given} designs ({flags}; the closest to the request on the straight way to the chain's stated "
+            "posture, data/chains/" f"{req.chain}.toml [ik.inputs])")
+
+
 def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Design:
     """Run the stages for ``req`` (module docstring); raises :class:`InputError` /
     :class:`SolverError` with one line naming the input, the margin and the fix. ``cross_check``:
@@ -881,9 +970,11 @@ def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Des
     with pipeline._stage("impact model and IK (Sec. 2)", timings, progress):
         check_spin(req, launch)
         try:
-            P = solve_posture(req, model, launch, ik_params_for(req.player, model))
+            P = solve_posture(req, model, launch, ik_params_for(req.player, model, req.posture))
         except ServelibError as exc:
             fix = contact_fix(req) if req.contact is not None or req.contact_offset is not None else None
+            if fix is None:
+                fix = posture_fix(req)
             if fix is None:
                 raise
             raise type(exc)(f"{exc}; {fix}") from exc
@@ -1012,7 +1103,8 @@ def literature_rows(r: pipeline.ServeResult, sex: str, bw_height: float) -> list
                           None, None, none) for name in LITERATURE_MOMENTS]
     g = load("body").array("gravity.g", "m/s^2", (3,))
     spine = r.chain.R_body[-1, list(r.model.bodies).index("torso"), :, 2]
-    held = " (an input: the IK holds the trunk at its reference, ik.held)" if impact_posture_inputs(r) else ""
+    held = (" (an input: the IK holds the trunk at its stated angles, the chain's [ik.inputs])"
+            if {1, 2, 3} <= {e.joint for e in ik.posture_inputs(r.model.name).values()} else "")
     rows.append(_lit_row(lit, "fleisig2003.posture.trunk_tilt_at_impact", "deg", "trunk tilt above horizontal at impact",
                          np.rad2deg(np.arcsin(np.clip(-spine @ g / np.linalg.norm(g), -1.0, 1.0))), 0.0,
                          "elevation of the torso's long axis (hip to sternal notch) above the horizontal" + held))
@@ -1201,24 +1293,53 @@ def verdict(pl: dict) -> str:
     return "plausible" if pl["plausible"] else "NOT PLAUSIBLE: " + "; ".join(pl["reasons"])
 
 
-def impact_posture_inputs(r: pipeline.ServeResult) -> dict:
-    """The impact angles the IK holds at its reference by weight (the chain file's ``ik.held``):
-    inputs of the design, not reconstructed results. ``{"theta<j>": {"label", "value_deg",
-    "reference_deg", "range_deg", "weight", "source"}}`` (``range_deg``: the chain's ranges of
-    motion, ``[limits]``); empty on a chain whose file names none (paper12's inputs,
-    ``data/ik.toml``, name none, although its trunk weights are as heavy)."""
+def impact_posture_inputs(r: pipeline.ServeResult, posture: dict | None = None) -> dict:
+    """The impact angles that are inputs of the design, not reconstructed: the joints the IK holds
+    at a stated value. ``{"theta<j>": {"name", "label", "value_deg", "stated_by", "origin",
+    "source", "range_deg"}}`` in joint order: the chain's stated posture
+    (:func:`servelib.ik.posture_inputs`: ``name`` its key, ``stated_by`` ``"request"`` for an angle
+    of the request's ``posture`` (then ``origin`` ``"request"``), else ``"chain"``) and the other
+    joints the IK holds fixed (the grip; ``name`` ``None``). ``value_deg`` is the angle the IK
+    returned (the stated one); ``range_deg`` the joint's range of motion."""
     from servelib.kinematics import load_chain
 
-    spec = load_chain(r.model.name)
-    if "ik.held" not in spec:
-        return {}
-    held = spec.int_array("ik.held", "1", (len(spec.entries["ik.held"].value),), 1, r.model.n_joints)
+    own = ik.chain_inputs(r.model) == "chain"
+    stated = ik.posture_inputs(r.model.name)
+    posture = posture or {}
+    p = ik.IKParams.for_model(r.model, posture=posture)
+    if own:
+        fx = load_chain(r.model.name).entries["ik.fixed"]
+    else:
+        fx = load("ik").entries["fixed.joints"]
+    by_joint = {e.joint: e for e in stated.values()}
+    out = {}
+    for j in sorted(p.fixed):
+        e = by_joint.get(j)
+        asked = e is not None and e.name in posture
+        out[f"theta{j}"] = {"name": None if e is None else e.name, "label": ik.joint_names(r.model)[j - 1],
+                            "value_deg": float(np.rad2deg(r.posture.ik.q[j - 1])),
+                            "stated_by": "request" if asked else "chain",
+                            "origin": "request" if asked else (fx.origin if e is None else e.origin),
+                            "source": ("the request's posture." + e.name) if asked else
+                            (fx.source if e is None else e.source),
+                            "range_deg": [float(np.rad2deg(p.lower[j - 1])), float(np.rad2deg(p.upper[j - 1]))]}
+    return out
+
+
+def impact_posture_outcomes(r: pipeline.ServeResult) -> dict:
+    """The impact angles the IK reconstructs (the joints it varies, :attr:`servelib.ik.IKParams.free`)
+    and the hip height: ``{"theta<j>": {"label", "value_deg", "range_deg", "at_bound"}, "hip_height_m":
+    float}``; ``at_bound``: the angle sits on its range (an active bound of the IK's solution)."""
     p = ik.IKParams.for_model(r.model)
-    w = spec.entries["ik.weights"].value
-    return {f"theta{j}": {"label": r.model.labels[j - 1], "value_deg": float(np.rad2deg(r.posture.ik.q[j - 1])),
-                          "reference_deg": float(np.rad2deg(p.q_ref[j - 1])),
-                          "range_deg": [float(np.rad2deg(p.lower[j - 1])), float(np.rad2deg(p.upper[j - 1]))],
-                          "weight": float(w[j - 1]), "source": spec.entries["ik.held"].source} for j in held}
+    q = r.posture.ik.q
+    out = {}
+    for i in p.free:
+        lo, hi = float(p.lower[i]), float(p.upper[i])
+        out[f"theta{i + 1}"] = {"label": ik.joint_names(r.model)[i], "value_deg": float(np.rad2deg(q[i])),
+                                "range_deg": [float(np.rad2deg(lo)), float(np.rad2deg(hi))],
+                                "at_bound": bool(min(q[i] - lo, hi - q[i]) <= p.tol_active)}
+    out["hip_height_m"] = float(r.posture.ik.hip_height)
+    return out
 
 
 #: The per-serve fields of ``results.json`` that describe the paper's cubic swing (its duration
@@ -1326,7 +1447,8 @@ def results(d: Design, provenance: dict | None = None) -> dict:
            "plausibility": pl,
            "verdict": verdict(pl),
            "warnings": list(d.warnings),
-           "impact_posture_inputs": impact_posture_inputs(r),
+           "impact_posture_inputs": impact_posture_inputs(r, d.request.posture),
+           "impact_posture_outcomes": impact_posture_outcomes(r),
            "swing": swing_record(d),
            "serves": {d.request.name: entry}}
     if provenance is not None:

@@ -60,6 +60,21 @@ def swings(postures, tp):
     return out
 
 
+def _chain_toml() -> dict:
+    """data/chains/arm14.toml read with tomllib (not through servelib.params)."""
+    import tomllib
+
+    from servelib.params import data_dir
+
+    return tomllib.loads((data_dir() / "chains" / "arm14.toml").read_text())
+
+
+def _stated_posture() -> dict:
+    """``{joint number: (name, deg)}`` of the chain file's [ik.inputs] / [ik.input_joints]."""
+    raw = _chain_toml()["ik"]
+    return {raw["input_joints"][k]["value"]: (k, v["value"]) for k, v in raw["inputs"].items()}
+
+
 def _hand_basis(state, model, fingers, thumb, palm):
     R = state.R_body[model.bodies.index("hand")]
     return np.stack([R @ fingers, R @ thumb, R @ palm])
@@ -70,7 +85,9 @@ def test_inputs_have_one_entry_per_joint():
     p, t = ik.IKParams.for_model(ARM14), trajectory.TrajectoryParams.for_model(ARM14)
     s = laws.LawSettings.from_data(ARM14)
     assert p.n_joints == t.n_joints == s.n_joints == 14
-    assert p.fixed == (13, 14) and list(np.flatnonzero(~t.free) + 1) == [13, 14]
+    raw = _chain_toml()
+    stated = sorted(e["value"] for e in raw["ik"]["input_joints"].values())
+    assert p.fixed == tuple(sorted(stated + [13, 14])) and list(np.flatnonzero(~t.free) + 1) == [13, 14]
     grip = np.deg2rad(SPEC.array("grip.design", "deg", (2,)))
     np.testing.assert_array_equal(p.q_ref[12:], grip)
     np.testing.assert_array_equal(t.q_initial[12:], grip)
@@ -144,6 +161,93 @@ def test_ik_reaches_the_targets_within_the_ranges(postures):
         assert standing - 1e-12 <= r.hip_height <= standing + jump + 1e-12
         np.testing.assert_array_equal(r.q[12:], p.q_ref[12:])
         assert r.q.shape == (14,)
+
+
+def test_ik_holds_the_stated_trunk_and_wrist(postures):
+    """The trunk (joints 1-3) and the wrist (11, 12) at impact are the chain file's stated values
+    (read with tomllib), exactly: the IK does not vary them; the racket head and face still meet
+    their targets by forward kinematics, evaluated afresh."""
+    stated = _stated_posture()
+    assert sorted(stated) == [1, 2, 3, 11, 12]
+    p = ik.IKParams.for_model(ARM14)
+    for P in postures.values():
+        for j, (name, deg) in stated.items():
+            assert P.ik.q[j - 1] == np.deg2rad(deg), name
+        s = forward_kinematics(P.model, P.ik.q)
+        assert np.linalg.norm(s.r_head_W - P.ik.r_target_B) <= p.tol_position
+        assert 1.0 - s.n_rkt_W @ P.ik.n_target_W <= p.tol_normal
+
+
+def test_a_stated_wrist_replaces_the_chains(postures):
+    """A posture given in place of the chain's (wrist extended 20 deg, ulnar 5 deg) is held exactly
+    and the others stay the file's; the targets are met by forward kinematics."""
+    P0 = postures["flat"]
+    p = ik.IKParams.for_model(ARM14, posture={"wrist_flexion": -20.0, "wrist_deviation": 5.0})
+    r = ik.solve_impact_posture(ARM14, P0.impact_point_B, P0.racket.n_face_W, p)
+    assert np.rad2deg(r.q[10]) == pytest.approx(-20.0, abs=1e-12)
+    assert np.rad2deg(r.q[11]) == pytest.approx(5.0, abs=1e-12)
+    for j, (_, deg) in _stated_posture().items():
+        if j <= 3:
+            assert r.q[j - 1] == np.deg2rad(deg)
+    s = forward_kinematics(ik.model_at_hip(ARM14, r.hip_height), r.q)
+    assert np.linalg.norm(s.r_head_W - P0.impact_point_B) <= p.tol_position
+    assert 1.0 - s.n_rkt_W @ P0.racket.n_face_W <= p.tol_normal
+
+
+@pytest.mark.parametrize("name, value, nearest_designs", [("wrist_deviation", 45.0, True),
+                                                          ("trunk_lateral_tilt", -50.0, True),
+                                                          ("wrist_flexion", 95.0, False)])
+def test_a_posture_outside_its_range_is_refused_with_the_nearest(name, value, nearest_designs, tmp_path):
+    """A request's posture angle outside its joint's range of motion (the chain file's [limits], read
+    with tomllib) is refused naming the key, the range and the nearest allowed value; the nearest
+    then designs (min-jerk law) and ends there, or, where the chain cannot reach the contact with it
+    (the wrist flexed 80 deg), its refusal names a posture that does, and that one designs. The
+    command line refuses the out-of-range value with status 2 and leaves no folder behind."""
+    import re
+
+    from servelib import cli
+    from servelib.errors import InputError, SolverError
+
+    raw = _chain_toml()
+    j = raw["ik"]["input_joints"][name]["value"]
+    lo, hi = raw["limits"]["lower"]["value"][j - 1], raw["limits"]["upper"]["value"][j - 1]
+    near = min(max(value, lo), hi)
+    tables = {"ball": {"speed": 45.0}, "aim": {"target": "T"}, "model": {"chain": "arm14", "law": "min_jerk"}}
+    with pytest.raises(InputError) as exc:
+        serve.ServeRequest.from_dict({**tables, "posture": {name: value}})
+    msg = str(exc.value)
+    assert f"posture.{name} = {value:g} deg" in msg and f"[{lo:g}, {hi:g}] deg" in msg
+    m = re.search(rf"the nearest allowed is posture\.{name} = ([-0-9.e+]+) deg", msg)
+    assert m and float(m.group(1)) == near
+    req = serve.ServeRequest.from_dict({**tables, "posture": {name: float(m.group(1))}})
+    if nearest_designs:
+        d, want = serve.solve(req), near
+    else:
+        with pytest.raises(SolverError) as exc:
+            serve.solve(req)
+        f = re.search(rf"posture\.{name} = ([-0-9.e+]+) deg designs \(--posture {name}=\1;", str(exc.value))
+        assert f, str(exc.value)
+        want = float(f.group(1))
+        base = raw["ik"]["inputs"][name]["value"]
+        assert min(base, near) <= want <= max(base, near) and want != near
+        d = serve.solve(serve.ServeRequest.from_dict({**tables, "posture": {name: want}}))
+    assert np.rad2deg(d.result.q[-1, j - 1]) == pytest.approx(want, abs=1e-9)
+    e = serve.results(d)["impact_posture_inputs"][f"theta{j}"]
+    assert (e["name"], e["stated_by"], e["origin"]) == (name, "request", "request")
+    out = tmp_path / "refused"
+    assert cli.main(["serve", "--speed", "45", "--chain", "arm14", "--posture", f"{name}={value:g}",
+                     "--out", str(out), "--no-figures", "--no-recording"]) == 2
+    assert not out.exists()
+
+
+def test_posture_inputs_are_refused_on_a_chain_without_them():
+    from servelib.errors import InputError
+
+    with pytest.raises(InputError, match="states no posture inputs"):
+        serve.ServeRequest.from_dict({"ball": {"speed": 40.0}, "posture": {"wrist_flexion": 10.0}})
+    with pytest.raises(InputError, match="unknown key posture.elbow"):
+        serve.ServeRequest.from_dict({"ball": {"speed": 40.0}, "model": {"chain": "arm14"},
+                                      "posture": {"elbow": 10.0}})
 
 
 def test_ik_hip_never_crouches(postures):

@@ -704,18 +704,27 @@ def test_a_player_is_compared_with_and_capped_at_the_own_sex(sex, height, mass, 
     _assert_reasons_by_hand(d, pl)
     assert serve.results(d)["plausibility"] == pl
     assert np.rad2deg(np.abs(d.result.qd[:, 7]).max()) <= cap * (1 + 1e-6)
-    # The trunk at impact is an input (held at the IK's reference): results.json says so, with the
-    # chain file's reference and ranges (read here with tomllib), and its tilt above the horizontal
-    # is the hip-to-sternal-notch line's (joint positions, not the torso's rotation matrix).
+    # The trunk and the wrist at impact are inputs (the chain's [ik.inputs], the grip ik.fixed):
+    # results.json says so with the values, origins and ranges of the chain file (read here with
+    # tomllib), and lists every other joint as an IK outcome; the stated angles are the design's.
     chain = tomllib.loads((data_dir() / "chains" / "arm14.toml").read_text())
-    inputs = serve.results(d)["impact_posture_inputs"]
-    assert sorted(inputs) == [f"theta{j}" for j in chain["ik"]["held"]["value"]]
-    for j in chain["ik"]["held"]["value"]:
+    res = serve.results(d)
+    inputs, outcomes = res["impact_posture_inputs"], res["impact_posture_outcomes"]
+    stated = {chain["ik"]["input_joints"][k]["value"]: (k, v) for k, v in chain["ik"]["inputs"].items()}
+    held = sorted(set(stated) | set(chain["ik"]["fixed"]["value"]))
+    assert list(inputs) == [f"theta{j}" for j in held]
+    assert sorted(int(k[5:]) for k in outcomes if k.startswith("theta")) == sorted(set(range(1, 15)) - set(held))
+    for j in held:
         e = inputs[f"theta{j}"]
         assert e["value_deg"] == pytest.approx(np.rad2deg(d.result.q[-1, j - 1]), abs=1e-9)
-        assert e["reference_deg"] == pytest.approx(chain["ik"]["reference"]["value"][j - 1], abs=1e-12)
         assert e["range_deg"] == pytest.approx([chain["limits"]["lower"]["value"][j - 1],
                                                 chain["limits"]["upper"]["value"][j - 1]], abs=1e-12)
+        if j in stated:
+            name, entry = stated[j]
+            assert (e["name"], e["origin"], e["stated_by"]) == (name, entry["origin"], "chain")
+            assert e["value_deg"] == pytest.approx(entry["value"], abs=1e-9)
+        else:
+            assert e["value_deg"] == pytest.approx(chain["ik"]["reference"]["value"][j - 1], abs=1e-9)
     b = list(d.result.model.bodies)
     o = d.result.chain.o_body[-1]
     spine = o[b.index("clavicle")] - o[b.index("torso")]
