@@ -917,43 +917,110 @@ def contact_fix(req: ServeRequest) -> str | None:
             "the stature's contact)")
 
 
-#: Bisection steps of :func:`posture_fix` (the way from the chain's stated posture to the request's,
-#: to 1/256 of it: below the 0.1 deg the fix is printed at for a way of up to 25 deg).
+#: Bisection steps of :func:`posture_fix` (the way from a posture that designs to the stated one, to
+#: 1/256 of it: below the 0.1 deg the fix is printed at for a way of up to 25 deg; each failing step
+#: is a failed IK solve).
 POSTURE_BISECTIONS = 8
 
 
-def _with_posture(req: ServeRequest, base: dict, s: float) -> ServeRequest:
-    """``req`` with its posture angles moved the fraction ``s`` of the way from ``base`` (deg) to the
-    request's, rounded to 0.1 deg."""
-    return dataclasses.replace(req, posture={k: round(base[k] + s * (v - base[k]), 1) for k, v in req.posture.items()})
+def _with_posture(req: ServeRequest, base: dict, want: dict, s: float) -> ServeRequest:
+    """``req`` stating the posture the fraction ``s`` of the way from ``base`` to ``want`` (deg, the
+    same names), rounded to 0.1 deg."""
+    return dataclasses.replace(req, posture={k: round(base[k] + s * (want[k] - base[k]), 1) for k in want})
+
+
+def _free_posture(req: ServeRequest, stated: dict) -> dict | None:
+    """The IK's impact posture for ``req`` with the joints of ``stated`` (:func:`servelib.ik.posture_inputs`)
+    set free, its cost keeping them near the stated values by the file's ``ik.weights``: ``{name: deg}``
+    rounded to 0.1 deg inside each range; ``None`` when even that IK fails."""
+    try:
+        model, side = chain_for(req)
+        launch = solve_ball(req, model, side)
+        check_spin(req, launch)
+        p = ik_params_for(req.player, model, req.posture)
+        held = {e.joint for e in stated.values()}
+        P = solve_posture(req, model, launch, dataclasses.replace(p, fixed=tuple(j for j in p.fixed if j not in held)))
+    except ServelibError:
+        return None
+    return {k: float(np.clip(round(float(np.rad2deg(P.ik.q[e.joint - 1])), 1), e.lower_deg, e.upper_deg))
+            for k, e in stated.items()}
+
+
+def _posture_that_designs(req: ServeRequest, stated: dict) -> dict | None:
+    """A posture (``{name: deg}`` over every input of ``stated``) with which ``req`` passes the
+    impact-posture stage (:func:`_contact_designs`): the chain's own when the request states
+    another, else :func:`_free_posture`; ``None`` when neither."""
+    if req.posture and _contact_designs(dataclasses.replace(req, posture=None)):
+        return {k: e.value_deg for k, e in stated.items()}
+    post = _free_posture(req, stated)
+    return post if post is not None and _contact_designs(dataclasses.replace(req, posture=post)) else None
+
+
+def _posture_text(moved: dict) -> str:
+    return (", ".join(f"posture.{k} = {v:g} deg" for k, v in moved.items()) + " designs ("
+            + " ".join(f"--posture {k}={v:g}" for k, v in moved.items()))
+
+
+def _swing_solves(req: ServeRequest) -> bool:
+    """Whether ``req`` passes every stage of :func:`solve` up to and including its swing."""
+    try:
+        model, side = chain_for(req)
+        launch = solve_ball(req, model, side)
+        check_spin(req, launch)
+        P = solve_posture(req, model, launch, ik_params_for(req.player, model, req.posture))
+        tp = trajectory.TrajectoryParams.for_model(P.model, sex=req.player.sex)
+        pipeline.plan_serve_swing(P, tp, req.T, law=req.law, body=body.player_body(req.player, P.model),
+                                  cross_check=False)
+    except ServelibError:
+        return False
+    return True
+
+
+def swing_posture_fix(req: ServeRequest) -> str | None:
+    """A verified way out of a swing the requested law cannot give at the stated impact posture
+    (when :func:`swing_fix` finds none): the IK's posture with the stated joints free
+    (:func:`_free_posture`), stated instead, with which the whole design up to the swing solves
+    (:func:`_swing_solves`); ``None`` on a chain without posture inputs or when that fails too."""
+    stated = ik.posture_inputs(req.chain)
+    if not stated:
+        return None
+    want, post = _stated_posture(req, stated), _free_posture(req, stated)
+    if post is None or post == want or not _swing_solves(dataclasses.replace(req, posture=post)):
+        return None
+    return (_posture_text({k: v for k, v in post.items() if v != want[k]})
+            + f"; the IK's impact posture with the stated angles free, with which the {req.law} law solves the swing)")
 
 
 def posture_fix(req: ServeRequest) -> str | None:
-    """A verified way out of a request's stated posture (``req.posture``) with which no impact
-    posture reaches the contact (:func:`_contact_designs`): the posture nearest the request on the
-    straight way to the chain's stated one (:func:`servelib.ik.posture_inputs`), by bisection;
-    ``None`` when the request states no posture or the chain's own does not design either."""
-    if not req.posture:
+    """A verified way out of a stated impact posture (the chain's, or the request's ``posture``)
+    with which no impact posture reaches the contact (:func:`_contact_designs`): the posture nearest
+    the stated one on the straight way to one that designs (:func:`_posture_that_designs`), by
+    bisection, each step verified; ``None`` on a chain without posture inputs or when none designs."""
+    stated = ik.posture_inputs(req.chain)
+    if not stated:
         return None
-    inputs = ik.posture_inputs(req.chain)
-    base = {k: inputs[k].value_deg for k in req.posture}
-    if base == req.posture or not _contact_designs(dataclasses.replace(req, posture=None)):
+    want = _stated_posture(req, stated)
+    base = _posture_that_designs(req, stated)
+    if base is None:
         return None
     lo, hi = 0.0, 1.0
     for _ in range(POSTURE_BISECTIONS):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _contact_designs(_with_posture(req, base, mid)) else (lo, mid)
+        lo, hi = (mid, hi) if _contact_designs(_with_posture(req, base, want, mid)) else (lo, mid)
     for _ in range(POSTURE_BISECTIONS):   # the printed, rounded posture must design too
-        fixed = _with_posture(req, base, lo)
+        fixed = _with_posture(req, base, want, lo)
         if _contact_designs(fixed):
             break
         lo *= 0.9
     else:
         return None
-    given = ", ".join(f"posture.{k} = {v:g} deg" for k, v in fixed.posture.items())
-    flags = " ".join(f"--posture {k}={v:g}" for k, v in fixed.posture.items())
-    return (f"{given} designs ({flags}; the closest to the request on the straight way to the chain's stated "
-            "posture, data/chains/" f"{req.chain}.toml [ik.inputs])")
+    how = ("the closest to the stated posture on the straight way to one that reaches the contact; the stated one "
+           f"is data/chains/{req.chain}.toml [ik.inputs] and the request's [posture])")
+    if not _swing_solves(fixed):   # the swing must solve there too, else the way's far end, if it does
+        fixed, how = dataclasses.replace(req, posture=base), "a posture with which the contact is reached and the swing solves)"
+        if not _swing_solves(fixed):
+            return None
+    return _posture_text({k: v for k, v in fixed.posture.items() if v != want[k]}) + "; " + how
 
 
 def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Design:
@@ -983,11 +1050,15 @@ def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Des
         tp = trajectory.TrajectoryParams.for_model(P.model, sex=req.player.sex)
         try:
             swing = pipeline.plan_serve_swing(P, tp, req.T, law=req.law, body=player_body, cross_check=cross_check)
-        except SolverError as exc:
-            fix = swing_fix(req, P, tp, player_body)
+        except ServelibError as exc:
+            # a law that does not solve may solve at another T or by the other law; speed caps that admit
+            # no impact velocity (InputError) depend on the impact posture only
+            fix = swing_fix(req, P, tp, player_body) if isinstance(exc, SolverError) else None
+            if fix is None:
+                fix = swing_posture_fix(req)
             if fix is None:
                 raise
-            raise SolverError(f"{exc}; {fix}") from exc
+            raise type(exc)(f"{exc}; {fix}") from exc
     with pipeline._stage("inverse dynamics (Sec. 5)", timings, progress):
         res = pipeline.serve_result(launch, P, *swing, player_body, cfg)
     return Design(request=req, result=res, side=side, timings=timings, warnings=tuple(request_warnings(req)))
