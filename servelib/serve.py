@@ -1628,6 +1628,8 @@ def _cell(v) -> str:
         return "-"
     if isinstance(v, bool) or isinstance(v, str):
         return str(v).replace("|", "/")
+    if isinstance(v, dict):
+        return ", ".join(f"{k} = {_cell(x)}" for k, x in v.items()) or "-"
     if isinstance(v, (list, tuple, np.ndarray)):
         return "(" + ", ".join(_cell(x) for x in np.asarray(v, dtype=float).ravel().tolist()) + ")"
     return f"{float(v) + 0.0:.4g}"   # + 0.0: no "-0"
@@ -1636,7 +1638,8 @@ def _cell(v) -> str:
 def design_tables_markdown(d: Design) -> str:
     """The design's tables as Markdown (the recording's "Table 1" tab): the request, the result
     (swing duration, speeds, bounce, net clearance) and the impact posture (each joint's angle,
-    deg, with its range of motion)."""
+    deg, with its range of motion and whether it is a stated input, :func:`impact_posture_inputs`,
+    or the IK's)."""
     r, req = d.result, d.request
     f = r.launch.flight
     rq = req.as_dict()
@@ -1654,9 +1657,12 @@ def design_tables_markdown(d: Design) -> str:
              f"| time from impact to bounce | {_cell(f.bounce_time)} | s |",
              f"| net clearance | {_cell(clearance)} | m |"]
     p = ik.IKParams.for_model(r.model)
-    rows += ["", "## Impact posture", "", "| joint | angle at impact (deg) | range of motion (deg) |", "|---|---|---|"]
+    held = impact_posture_inputs(r, req.posture)
+    how = {j: f"input ({e['origin']})" for j, e in held.items()}
+    rows += ["", "## Impact posture", "", "| joint | angle at impact (deg) | range of motion (deg) | stated or IK |",
+             "|---|---|---|---|"]
     rows += [f"| q{j} {label} | {_cell(np.rad2deg(r.q[-1, j - 1]))} | {_cell(np.rad2deg(p.lower[j - 1]))} to "
-             f"{_cell(np.rad2deg(p.upper[j - 1]))} |" for j, label in enumerate(r.model.labels, 1)]
+             f"{_cell(np.rad2deg(p.upper[j - 1]))} | {how.get(f'theta{j}', 'IK')} |" for j, label in enumerate(r.model.labels, 1)]
     return "\n".join(rows) + "\n"
 
 

@@ -234,6 +234,8 @@ def test_a_posture_outside_its_range_is_refused_with_the_nearest(name, value, ne
     assert np.rad2deg(d.result.q[-1, j - 1]) == pytest.approx(want, abs=1e-9)
     e = serve.results(d)["impact_posture_inputs"][f"theta{j}"]
     assert (e["name"], e["stated_by"], e["origin"]) == (name, "request", "request")
+    row = next(ln for ln in serve.design_tables_markdown(d).splitlines() if ln.startswith(f"| q{j} "))
+    assert row.endswith("| input (request) |")
     out = tmp_path / "refused"
     assert cli.main(["serve", "--speed", "45", "--chain", "arm14", "--posture", f"{name}={value:g}",
                      "--out", str(out), "--no-figures", "--no-recording"]) == 2
