@@ -66,6 +66,7 @@ SCHEMA = {
     "player": ("height", "mass", "sex", "hand"),
     "model": ("chain", "law", "T"),
     "label": ("name", "kind"),
+    "posture": tuple(dict.fromkeys(n for c in CHAINS for n in ik.posture_inputs(c))),
 }
 
 
@@ -147,6 +148,27 @@ def _bounded(name: str, value, lo: float, hi: float, unit: str, *, lo_open: bool
         raise
 
 
+def _posture(posture, chain: str) -> dict:
+    """A request's stated impact angles (``{name: deg}``) checked against ``chain``'s posture inputs
+    (:func:`servelib.ik.posture_inputs`): each a known name and inside its joint's range of motion,
+    else :class:`InputError` naming ``posture.<name>``, the range and the nearest allowed value."""
+    inputs = ik.posture_inputs(chain)
+    if not isinstance(posture, dict):
+        raise InputError(f"posture must be a table of angles (deg) named {', '.join(inputs) or 'nothing on ' + chain}")
+    if posture and not inputs:
+        raise InputError(f"posture.{next(iter(posture))}: chain {chain!r} states no posture inputs at impact "
+                         f"(chains that do: {', '.join(c for c in allowed_chains() if ik.posture_inputs(c))})")
+    out = {}
+    for name, v in posture.items():
+        if name not in inputs:
+            raise InputError(f"posture.{name} is not a posture input of chain {chain!r}; allowed: {', '.join(inputs)}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            e = inputs[name]
+            raise InputError(f"posture.{name} must be a number (deg) in [{e.lower_deg:g}, {e.upper_deg:g}], got {v!r}")
+        out[name] = ik.posture_value(inputs[name], v)
+    return out
+
+
 def _vector(name: str, value, n: int) -> np.ndarray:
     try:
         a = np.asarray(value, dtype=float)
@@ -194,6 +216,10 @@ class ServeRequest:
     speed_given : str or None
         The speed as the request gave it when not in m/s (:func:`speed_echo`,
         ``"150 km/h (41.67 m/s)"``), echoed in ``results.json`` and the summary line.
+    posture : dict or None
+        Stated impact angles replacing the chain's (``{name: deg}``, names of
+        :func:`servelib.ik.posture_inputs`, each inside its joint's range of motion); ``None``: the
+        chain's own (``data/chains/<chain>.toml`` ``[ik.inputs]``).
     """
 
     speed: float
@@ -211,6 +237,7 @@ class ServeRequest:
     name: str = "serve"
     kind: str = ""
     speed_given: str | None = None
+    posture: dict | None = None
 
     def __post_init__(self):
         a = aero.AeroParams.from_data()
@@ -241,6 +268,8 @@ class ServeRequest:
             raise InputError(f"model chain must be one of {allowed_chains()}, got {self.chain!r}")
         if self.law not in allowed_laws():
             raise InputError(f"model law must be one of {allowed_laws()}, got {self.law!r}")
+        if self.posture is not None:
+            object.__setattr__(self, "posture", _posture(self.posture, self.chain))
         if self.T is not None:
             lo, hi = load("serve").array("request.T", "s", (2,), 0.0, 10.0)
             object.__setattr__(self, "T", _bounded("model T", self.T, lo, hi, "s"))
@@ -295,7 +324,7 @@ class ServeRequest:
                    contact=con.get("point"), contact_offset=con.get("offset"),
                    stance=d.get("stance", {}).get("offset"), player=player, chain=mod.get("chain", default_chain()),
                    law=mod.get("law", "paper"), T=mod.get("T"), name=lab.get("name", "serve"),
-                   kind=lab.get("kind", ""))
+                   kind=lab.get("kind", ""), posture=d.get("posture") or None)
 
     @classmethod
     def from_toml(cls, path) -> "ServeRequest":
@@ -327,7 +356,7 @@ class ServeRequest:
                 "contact_offset": None if self.contact_offset is None else self.contact_offset.tolist(),
                 "stance": self.stance,
                 "player": self.player.as_dict(), "chain": self.chain, "law": self.law,
-                "T": self.T, "name": self.name, "kind": self.kind}
+                "T": self.T, "name": self.name, "kind": self.kind, "posture": self.posture}
 
 
 def request_path(args):
@@ -382,6 +411,18 @@ def request_tables(args) -> dict:
             tab.pop("spin_rpm", None)
             tab.pop("spin_axis", None)
         tab[k] = v
+    for item in getattr(args, "posture", None) or []:
+        name, eq, value = str(item).partition("=")
+        try:
+            deg = float(value)
+        except ValueError:
+            deg = None
+        if not eq or not name.strip() or deg is None:
+            raise InputError(f"--posture {item!r} must be NAME=DEG, e.g. --posture wrist_flexion=10")
+        tab = d.setdefault("posture", {})
+        if not isinstance(tab, dict):
+            raise InputError("request: [posture] must be a table")
+        tab[name.strip()] = deg
     return d
 
 
@@ -775,12 +816,13 @@ def check_reach(req: ServeRequest, model, r_B, params: ik.IKParams) -> None:
         raise InputError(f"contact height {r_B[2]:.2f} m is below the lowest reach {lo:.2f} m; raise it")
 
 
-def ik_params_for(player: body.Player, model=None) -> ik.IKParams:
+def ik_params_for(player: body.Player, model=None, posture: dict | None = None) -> ik.IKParams:
     """``data/ik.toml`` with the hip-height bounds scaled by stature (they are the stated subject's).
     For a ``model`` whose chain holds its own inputs: :meth:`servelib.ik.IKParams.for_model` (its hip
-    bounds are relative to the model's standing hip height, already the player's)."""
+    bounds are relative to the model's standing hip height, already the player's; its stated impact
+    posture held, with the request's ``posture`` angles in place of the chain's)."""
     if model is not None and ik.chain_inputs(model) == "chain":
-        return ik.IKParams.for_model(model)
+        return ik.IKParams.for_model(model, posture=posture)
     p = ik.IKParams.from_data()
     k = body.length_factors(player)["hip_height"]
     if k == 1.0:
@@ -804,9 +846,17 @@ def solve_posture(req: ServeRequest, model, launch: aero.ServeLaunch, params: ik
             ang = math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - float(n.group(1))))))
             miss.append(f"the face normal misses by {ang:.1f} deg")
         c = req.contact if req.contact is not None else launch.impact_point
+        stated = ik.posture_inputs(model.name)
+        held = "" if not stated else (" with " + ", ".join(f"{k} {v:g}" for k, v in _stated_posture(req, stated).items())
+                                      + " deg held")
         raise SolverError(f"{describe(req)} from the contact {_fmt_point(c)} m: no posture within the "
-                          f"ranges of motion (data/ik.toml limits) reaches it ({'; '.join(miss) or 'IK failed'}); "
+                          f"ranges of motion{held} reaches it ({'; '.join(miss) or 'IK failed'}); "
                           "move the contact over the hitting shoulder, or change the aim or spin") from exc
+
+
+def _stated_posture(req: ServeRequest, stated: dict) -> dict:
+    """The impact angles the IK holds for ``req`` (deg): the request's posture over the chain's."""
+    return {k: (req.posture or {}).get(k, e.value_deg) for k, e in stated.items()}
 
 
 #: Bisection steps of :func:`contact_fix` (the way from the stature's contact, to 1/256 of it: a few
@@ -820,7 +870,7 @@ def _contact_designs(req: ServeRequest) -> bool:
         model, side = chain_for(req)
         launch = solve_ball(req, model, side)
         check_spin(req, launch)
-        solve_posture(req, model, launch, ik_params_for(req.player, model))
+        solve_posture(req, model, launch, ik_params_for(req.player, model, req.posture))
     except ServelibError:
         return False
     return True
@@ -868,6 +918,112 @@ def contact_fix(req: ServeRequest) -> str | None:
             "the stature's contact)")
 
 
+#: Bisection steps of :func:`posture_fix` (the way from a posture that designs to the stated one, to
+#: 1/256 of it: below the 0.1 deg the fix is printed at for a way of up to 25 deg; each failing step
+#: is a failed IK solve).
+POSTURE_BISECTIONS = 8
+
+
+def _with_posture(req: ServeRequest, base: dict, want: dict, s: float) -> ServeRequest:
+    """``req`` stating the posture the fraction ``s`` of the way from ``base`` to ``want`` (deg, the
+    same names), rounded to 0.1 deg."""
+    return dataclasses.replace(req, posture={k: round(base[k] + s * (want[k] - base[k]), 1) for k in want})
+
+
+def _free_posture(req: ServeRequest, stated: dict) -> dict | None:
+    """The IK's impact posture for ``req`` with the joints of ``stated`` (:func:`servelib.ik.posture_inputs`)
+    set free, its cost keeping them near the stated values by the file's ``ik.weights``: ``{name: deg}``
+    rounded to 0.1 deg inside each range; ``None`` when even that IK fails."""
+    try:
+        model, side = chain_for(req)
+        launch = solve_ball(req, model, side)
+        check_spin(req, launch)
+        p = ik_params_for(req.player, model, req.posture)
+        held = {e.joint for e in stated.values()}
+        P = solve_posture(req, model, launch, dataclasses.replace(p, fixed=tuple(j for j in p.fixed if j not in held)))
+    except ServelibError:
+        return None
+    return {k: float(np.clip(round(float(np.rad2deg(P.ik.q[e.joint - 1])), 1), e.lower_deg, e.upper_deg))
+            for k, e in stated.items()}
+
+
+def _posture_that_designs(req: ServeRequest, stated: dict) -> dict | None:
+    """A posture (``{name: deg}`` over every input of ``stated``) with which ``req`` passes the
+    impact-posture stage (:func:`_contact_designs`): the chain's own when the request states
+    another, else :func:`_free_posture`; ``None`` when neither."""
+    if req.posture and _contact_designs(dataclasses.replace(req, posture=None)):
+        return {k: e.value_deg for k, e in stated.items()}
+    post = _free_posture(req, stated)
+    return post if post is not None and _contact_designs(dataclasses.replace(req, posture=post)) else None
+
+
+def _posture_text(moved: dict) -> str:
+    return (", ".join(f"posture.{k} = {v:g} deg" for k, v in moved.items()) + " designs ("
+            + " ".join(f"--posture {k}={v:g}" for k, v in moved.items()))
+
+
+def _swing_solves(req: ServeRequest) -> bool:
+    """Whether ``req`` passes every stage of :func:`solve` up to and including its swing."""
+    try:
+        model, side = chain_for(req)
+        launch = solve_ball(req, model, side)
+        check_spin(req, launch)
+        P = solve_posture(req, model, launch, ik_params_for(req.player, model, req.posture))
+        tp = trajectory.TrajectoryParams.for_model(P.model, sex=req.player.sex)
+        pipeline.plan_serve_swing(P, tp, req.T, law=req.law, body=body.player_body(req.player, P.model),
+                                  cross_check=False)
+    except ServelibError:
+        return False
+    return True
+
+
+def swing_posture_fix(req: ServeRequest) -> str | None:
+    """A verified way out of a swing the requested law cannot give at the stated impact posture
+    (when :func:`swing_fix` finds none): the IK's posture with the stated joints free
+    (:func:`_free_posture`), stated instead, with which the whole design up to the swing solves
+    (:func:`_swing_solves`); ``None`` on a chain without posture inputs or when that fails too."""
+    stated = ik.posture_inputs(req.chain)
+    if not stated:
+        return None
+    want, post = _stated_posture(req, stated), _free_posture(req, stated)
+    if post is None or post == want or not _swing_solves(dataclasses.replace(req, posture=post)):
+        return None
+    return (_posture_text({k: v for k, v in post.items() if v != want[k]})
+            + f"; the IK's impact posture with the stated angles free, with which the {req.law} law solves the swing)")
+
+
+def posture_fix(req: ServeRequest) -> str | None:
+    """A verified way out of a stated impact posture (the chain's, or the request's ``posture``)
+    with which no impact posture reaches the contact (:func:`_contact_designs`): the posture nearest
+    the stated one on the straight way to one that designs (:func:`_posture_that_designs`), by
+    bisection, each step verified; ``None`` on a chain without posture inputs or when none designs."""
+    stated = ik.posture_inputs(req.chain)
+    if not stated:
+        return None
+    want = _stated_posture(req, stated)
+    base = _posture_that_designs(req, stated)
+    if base is None:
+        return None
+    lo, hi = 0.0, 1.0
+    for _ in range(POSTURE_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _contact_designs(_with_posture(req, base, want, mid)) else (lo, mid)
+    for _ in range(POSTURE_BISECTIONS):   # the printed, rounded posture must design too
+        fixed = _with_posture(req, base, want, lo)
+        if _contact_designs(fixed):
+            break
+        lo *= 0.9
+    else:
+        return None
+    how = ("the closest to the stated posture on the straight way to one that reaches the contact; the stated one "
+           f"is data/chains/{req.chain}.toml [ik.inputs] and the request's [posture])")
+    if not _swing_solves(fixed):   # the swing must solve there too, else the way's far end, if it does
+        fixed, how = dataclasses.replace(req, posture=base), "a posture with which the contact is reached and the swing solves)"
+        if not _swing_solves(fixed):
+            return None
+    return _posture_text({k: v for k, v in fixed.posture.items() if v != want[k]}) + "; " + how
+
+
 def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Design:
     """Run the stages for ``req`` (module docstring); raises :class:`InputError` /
     :class:`SolverError` with one line naming the input, the margin and the fix. ``cross_check``:
@@ -882,9 +1038,11 @@ def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Des
     with pipeline._stage("impact model and IK (Sec. 2)", timings, progress):
         check_spin(req, launch)
         try:
-            P = solve_posture(req, model, launch, ik_params_for(req.player, model))
+            P = solve_posture(req, model, launch, ik_params_for(req.player, model, req.posture))
         except ServelibError as exc:
             fix = contact_fix(req) if req.contact is not None or req.contact_offset is not None else None
+            if fix is None:
+                fix = posture_fix(req)
             if fix is None:
                 raise
             raise type(exc)(f"{exc}; {fix}") from exc
@@ -893,11 +1051,15 @@ def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Des
         tp = trajectory.TrajectoryParams.for_model(P.model, sex=req.player.sex)
         try:
             swing = pipeline.plan_serve_swing(P, tp, req.T, law=req.law, body=player_body, cross_check=cross_check)
-        except SolverError as exc:
-            fix = swing_fix(req, P, tp, player_body)
+        except ServelibError as exc:
+            # a law that does not solve may solve at another T or by the other law; speed caps that admit
+            # no impact velocity (InputError) depend on the impact posture only
+            fix = swing_fix(req, P, tp, player_body) if isinstance(exc, SolverError) else None
+            if fix is None:
+                fix = swing_posture_fix(req)
             if fix is None:
                 raise
-            raise SolverError(f"{exc}; {fix}") from exc
+            raise type(exc)(f"{exc}; {fix}") from exc
     with pipeline._stage("inverse dynamics (Sec. 5)", timings, progress):
         res = pipeline.serve_result(launch, P, *swing, player_body, cfg)
     return Design(request=req, result=res, side=side, timings=timings, warnings=tuple(request_warnings(req)))
@@ -1013,7 +1175,8 @@ def literature_rows(r: pipeline.ServeResult, sex: str, bw_height: float) -> list
                           None, None, none) for name in LITERATURE_MOMENTS]
     g = load("body").array("gravity.g", "m/s^2", (3,))
     spine = r.chain.R_body[-1, list(r.model.bodies).index("torso"), :, 2]
-    held = " (an input: the IK holds the trunk at its reference, ik.held)" if impact_posture_inputs(r) else ""
+    held = (" (an input: the IK holds the trunk at its stated angles, the chain's [ik.inputs])"
+            if {1, 2, 3} <= {e.joint for e in ik.posture_inputs(r.model.name).values()} else "")
     rows.append(_lit_row(lit, "fleisig2003.posture.trunk_tilt_at_impact", "deg", "trunk tilt above horizontal at impact",
                          np.rad2deg(np.arcsin(np.clip(-spine @ g / np.linalg.norm(g), -1.0, 1.0))), 0.0,
                          "elevation of the torso's long axis (hip to sternal notch) above the horizontal" + held))
@@ -1202,24 +1365,53 @@ def verdict(pl: dict) -> str:
     return "plausible" if pl["plausible"] else "NOT PLAUSIBLE: " + "; ".join(pl["reasons"])
 
 
-def impact_posture_inputs(r: pipeline.ServeResult) -> dict:
-    """The impact angles the IK holds at its reference by weight (the chain file's ``ik.held``):
-    inputs of the design, not reconstructed results. ``{"theta<j>": {"label", "value_deg",
-    "reference_deg", "range_deg", "weight", "source"}}`` (``range_deg``: the chain's ranges of
-    motion, ``[limits]``); empty on a chain whose file names none (paper12's inputs,
-    ``data/ik.toml``, name none, although its trunk weights are as heavy)."""
+def impact_posture_inputs(r: pipeline.ServeResult, posture: dict | None = None) -> dict:
+    """The impact angles that are inputs of the design, not reconstructed: the joints the IK holds
+    at a stated value. ``{"theta<j>": {"name", "label", "value_deg", "stated_by", "origin",
+    "source", "range_deg"}}`` in joint order: the chain's stated posture
+    (:func:`servelib.ik.posture_inputs`: ``name`` its key, ``stated_by`` ``"request"`` for an angle
+    of the request's ``posture`` (then ``origin`` ``"request"``), else ``"chain"``) and the other
+    joints the IK holds fixed (the grip; ``name`` ``None``). ``value_deg`` is the angle the IK
+    returned (the stated one); ``range_deg`` the joint's range of motion."""
     from servelib.kinematics import load_chain
 
-    spec = load_chain(r.model.name)
-    if "ik.held" not in spec:
-        return {}
-    held = spec.int_array("ik.held", "1", (len(spec.entries["ik.held"].value),), 1, r.model.n_joints)
+    own = ik.chain_inputs(r.model) == "chain"
+    stated = ik.posture_inputs(r.model.name)
+    posture = posture or {}
+    p = ik.IKParams.for_model(r.model, posture=posture)
+    if own:
+        fx = load_chain(r.model.name).entries["ik.fixed"]
+    else:
+        fx = load("ik").entries["fixed.joints"]
+    by_joint = {e.joint: e for e in stated.values()}
+    out = {}
+    for j in sorted(p.fixed):
+        e = by_joint.get(j)
+        asked = e is not None and e.name in posture
+        out[f"theta{j}"] = {"name": None if e is None else e.name, "label": ik.joint_names(r.model)[j - 1],
+                            "value_deg": float(np.rad2deg(r.posture.ik.q[j - 1])),
+                            "stated_by": "request" if asked else "chain",
+                            "origin": "request" if asked else (fx.origin if e is None else e.origin),
+                            "source": ("the request's posture." + e.name) if asked else
+                            (fx.source if e is None else e.source),
+                            "range_deg": [float(np.rad2deg(p.lower[j - 1])), float(np.rad2deg(p.upper[j - 1]))]}
+    return out
+
+
+def impact_posture_outcomes(r: pipeline.ServeResult) -> dict:
+    """The impact angles the IK reconstructs (the joints it varies, :attr:`servelib.ik.IKParams.free`)
+    and the hip height: ``{"theta<j>": {"label", "value_deg", "range_deg", "at_bound"}, "hip_height_m":
+    float}``; ``at_bound``: the angle sits on its range (an active bound of the IK's solution)."""
     p = ik.IKParams.for_model(r.model)
-    w = spec.entries["ik.weights"].value
-    return {f"theta{j}": {"label": r.model.labels[j - 1], "value_deg": float(np.rad2deg(r.posture.ik.q[j - 1])),
-                          "reference_deg": float(np.rad2deg(p.q_ref[j - 1])),
-                          "range_deg": [float(np.rad2deg(p.lower[j - 1])), float(np.rad2deg(p.upper[j - 1]))],
-                          "weight": float(w[j - 1]), "source": spec.entries["ik.held"].source} for j in held}
+    q = r.posture.ik.q
+    out = {}
+    for i in p.free:
+        lo, hi = float(p.lower[i]), float(p.upper[i])
+        out[f"theta{i + 1}"] = {"label": ik.joint_names(r.model)[i], "value_deg": float(np.rad2deg(q[i])),
+                                "range_deg": [float(np.rad2deg(lo)), float(np.rad2deg(hi))],
+                                "at_bound": bool(min(q[i] - lo, hi - q[i]) <= p.tol_active)}
+    out["hip_height_m"] = float(r.posture.ik.hip_height)
+    return out
 
 
 #: The per-serve fields of ``results.json`` that describe the paper's cubic swing (its duration
@@ -1327,7 +1519,8 @@ def results(d: Design, provenance: dict | None = None) -> dict:
            "plausibility": pl,
            "verdict": verdict(pl),
            "warnings": list(d.warnings),
-           "impact_posture_inputs": impact_posture_inputs(r),
+           "impact_posture_inputs": impact_posture_inputs(r, d.request.posture),
+           "impact_posture_outcomes": impact_posture_outcomes(r),
            "swing": swing_record(d),
            "serves": {d.request.name: entry}}
     if provenance is not None:
@@ -1436,6 +1629,8 @@ def _cell(v) -> str:
         return "-"
     if isinstance(v, bool) or isinstance(v, str):
         return str(v).replace("|", "/")
+    if isinstance(v, dict):
+        return ", ".join(f"{k} = {_cell(x)}" for k, x in v.items()) or "-"
     if isinstance(v, (list, tuple, np.ndarray)):
         return "(" + ", ".join(_cell(x) for x in np.asarray(v, dtype=float).ravel().tolist()) + ")"
     return f"{float(v) + 0.0:.4g}"   # + 0.0: no "-0"
@@ -1444,7 +1639,8 @@ def _cell(v) -> str:
 def design_tables_markdown(d: Design) -> str:
     """The design's tables as Markdown (the recording's "Table 1" tab): the request, the result
     (swing duration, speeds, bounce, net clearance) and the impact posture (each joint's angle,
-    deg, with its range of motion)."""
+    deg, with its range of motion and whether it is a stated input, :func:`impact_posture_inputs`,
+    or the IK's)."""
     r, req = d.result, d.request
     f = r.launch.flight
     rq = req.as_dict()
@@ -1462,9 +1658,12 @@ def design_tables_markdown(d: Design) -> str:
              f"| time from impact to bounce | {_cell(f.bounce_time)} | s |",
              f"| net clearance | {_cell(clearance)} | m |"]
     p = ik.IKParams.for_model(r.model)
-    rows += ["", "## Impact posture", "", "| joint | angle at impact (deg) | range of motion (deg) |", "|---|---|---|"]
+    held = impact_posture_inputs(r, req.posture)
+    how = {j: f"input ({e['origin']})" for j, e in held.items()}
+    rows += ["", "## Impact posture", "", "| joint | angle at impact (deg) | range of motion (deg) | stated or IK |",
+             "|---|---|---|---|"]
     rows += [f"| q{j} {label} | {_cell(np.rad2deg(r.q[-1, j - 1]))} | {_cell(np.rad2deg(p.lower[j - 1]))} to "
-             f"{_cell(np.rad2deg(p.upper[j - 1]))} |" for j, label in enumerate(r.model.labels, 1)]
+             f"{_cell(np.rad2deg(p.upper[j - 1]))} | {how.get(f'theta{j}', 'IK')} |" for j, label in enumerate(r.model.labels, 1)]
     return "\n".join(rows) + "\n"
 
 
