@@ -17,8 +17,11 @@ and needs nothing else (no Jupyter, no outside host). What the build does, in or
 3. **Sphinx + myst-nb** (``python -m sphinx -b html``) with ``nb_execution_mode = "cache"``: a
    notebook is executed only when jupyter-cache has no record of its code cells; the cache lives in
    ``<cache>/<inputs digest>/jupyter_cache``, so a change to code or data (which changes what the
-   notebooks print) starts a fresh one. :attr:`SiteBuild.executed` counts the executions (new
-   cache records).
+   notebooks print) starts a fresh one. :attr:`SiteBuild.executed` counts the notebooks whose
+   outputs the build added to that cache (new cache records). A notebook already executed
+   elsewhere for the same code and data (``executed=``: a folder of executed notebooks stamped with
+   the inputs digest, as the test suite's notebook run leaves them) enters the cache as it is, with
+   its outputs, instead of being run a second time (:attr:`SiteBuild.supplied` counts these).
 4. **Viewer and recordings.** The web viewer's files (``index.html``, ``re_viewer.js``,
    ``re_viewer_bg.wasm``) are taken from the installed rerun-sdk: its ``rerun`` binary serves
    them (``rerun --serve-web``, bound to 127.0.0.1, for the few seconds it takes to read them);
@@ -90,6 +93,7 @@ class SiteBuild:
     timings: dict
     warnings: list[str]
     pdf: str
+    supplied: int = 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -754,9 +758,61 @@ def _cache_records(path: Path) -> set:
     return {(r.pk, r.hashkey) for r in get_cache(str(path)).list_cache_records()}
 
 
-def build_site(out, *, cache=None, progress=None, strict: bool = False) -> SiteBuild:
+#: The notebook metadata key under which an executed notebook records the inputs digest it ran with.
+EXECUTED_STAMP = "servelib"
+
+
+def stamp_executed(nb, inputs_sha256: str):
+    """``nb`` (an executed notebook, :mod:`nbformat` node) stamped with the inputs digest of the code
+    and data it ran with, as :func:`build_site` accepts it in ``executed=``; returns ``nb``."""
+    nb.metadata[EXECUTED_STAMP] = {"inputs_sha256": inputs_sha256}
+    return nb
+
+
+def _supply_executed(jcache: Path, src_dir: Path, executed: Path, inputs_sha256: str) -> list[str]:
+    """Put the notebooks of ``executed`` (stamped with ``inputs_sha256``, the same code cells as the
+    notebook of ``src_dir`` of that name, no error output) into the jupyter-cache ``jcache`` with
+    their outputs, unless the cache already has them; returns the names taken."""
+    import nbformat
+    from jupyter_cache import get_cache
+    from jupyter_cache.base import CacheBundleIn
+
+    cache = get_cache(str(jcache))
+    taken = []
+    for path in sorted(src_dir.glob("*.ipynb")):
+        done = Path(executed) / path.name
+        if not done.is_file():
+            continue
+        ran = nbformat.read(done, as_version=4)
+        if ran.metadata.get(EXECUTED_STAMP, {}).get("inputs_sha256") != inputs_sha256:
+            continue
+        nb = nbformat.read(path, as_version=4)
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        ran_code = [c for c in ran.cells if c.cell_type == "code"]
+        if [c.source for c in code] != [c.source for c in ran_code]:
+            continue
+        if any(o.get("output_type") == "error" for c in ran_code for o in c.get("outputs", [])):
+            continue
+        try:
+            cache.match_cache_notebook(nb)
+            continue  # already in the cache
+        except KeyError:
+            pass
+        for cell, result in zip(code, ran_code):  # the source's cells (metadata and all), the run's outputs
+            cell.outputs = result.get("outputs", [])
+            cell.execution_count = result.get("execution_count")
+        cache.cache_notebook_bundle(CacheBundleIn(nb, str(path), data={"supplied": True}),
+                                    check_validity=False, overwrite=True)
+        taken.append(path.name)
+    return taken
+
+
+def build_site(out, *, cache=None, progress=None, strict: bool = False, executed=None) -> SiteBuild:
     """Build the site into ``out`` (see the module docstring). ``cache`` defaults to
-    ``<checkout>/build/site-cache``; ``strict`` turns Sphinx warnings into errors."""
+    ``<checkout>/build/site-cache``; ``strict`` turns Sphinx warnings into errors. ``executed``, a
+    folder of notebooks already executed for the current code and data (see
+    :func:`stamp_executed`) or a callable returning one (called when the notebooks are needed, after
+    the artifacts), supplies their outputs; any notebook it lacks is executed as usual."""
     from servelib import artifacts, ledger, provenance
 
     progress = progress or (lambda line: print(line, file=sys.stderr, flush=True))
@@ -837,6 +893,12 @@ def build_site(out, *, cache=None, progress=None, strict: bool = False) -> SiteB
     # 3. sphinx + myst-nb (notebooks from the execution cache)
     t0 = time.perf_counter()
     before = _cache_records(work / "jupyter_cache")
+    supplied = []
+    if executed is not None:
+        folder = executed() if callable(executed) else executed
+        if folder is not None:
+            supplied = _supply_executed(work / "jupyter_cache", ROOT / "notebooks", Path(folder), prov["inputs_sha256"])
+            progress(f"[site] {len(supplied)} notebook(s) executed elsewhere for these inputs: {', '.join(supplied) or '-'}")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
     env.pop("SERVELIB_WRITE_ARTIFACTS", None)
     warn_file = work / "warnings.txt"
@@ -873,7 +935,7 @@ def build_site(out, *, cache=None, progress=None, strict: bool = False) -> SiteB
     timings["pdf"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     build = SiteBuild(out=out, executed=executed, notebooks=notebooks, recordings=recordings, pages=pages,
-                      timings=timings, warnings=warnings, pdf=pdf)
+                      timings=timings, warnings=warnings, pdf=pdf, supplied=len(supplied))
     (out / "_build.json").write_text(json.dumps({**dataclasses.asdict(build), "out": str(out),
                                                   "inputs_sha256": prov["inputs_sha256"]}, indent=1), encoding="utf-8")
     progress(f"[site] {out}: {len(pages)} pages, {len(recordings)} recordings, {executed} notebook(s) executed "

@@ -1,6 +1,10 @@
 """Shared fixtures."""
 
+import copy
+import os
 import shutil
+import time
+from pathlib import Path
 
 import pytest
 
@@ -32,3 +36,91 @@ def model():
 def body(model):
     """The body parameters of ``data/body.toml`` on that chain."""
     return dynamics.BodyParams.from_data(model)
+
+
+# --------------------------------------------------------------------------------------------
+# Notebooks executed once: nbmake runs every notebook of notebooks/ (one test item each); each
+# successful run is kept, stamped with the inputs digest, in a folder every xdist worker of the
+# session shares, and the site test (tests/test_site.py) builds its pages from these outputs
+# instead of executing the notebooks a second time.
+# --------------------------------------------------------------------------------------------
+def _session_folder(config) -> Path:
+    """A folder of this test session that every xdist worker sees (the workers' common basetemp)."""
+    base = config._tmp_path_factory.getbasetemp()
+    return (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "executed-notebooks"
+
+
+def _inputs_digest() -> str:
+    from servelib import provenance
+
+    return provenance.provenance("pytest")["inputs_sha256"]
+
+
+def pytest_configure(config):
+    if not config.getoption("nbmake", default=False):
+        return
+    try:
+        from nbmake.nb_run import NotebookRun
+    except ImportError:
+        return
+    run = NotebookRun.execute
+
+    def execute(self):
+        folder = _session_folder(config)
+        name = Path(self.filename).name
+        try:
+            res = run(self)
+        except BaseException as exc:
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / f"{name}.failed").write_text(repr(exc), encoding="utf-8")
+            raise
+        folder.mkdir(parents=True, exist_ok=True)
+        # kept only from runs that see the committed code and data, as the site's kernels do
+        if os.environ.get("SERVELIB_DATA") or os.environ.get("SERVELIB_WRITE_ARTIFACTS"):
+            (folder / f"{name}.failed").write_text("run with other data or artifact settings", encoding="utf-8")
+        else:
+            import nbformat
+            from servelib.site import stamp_executed
+
+            if res.error is None:
+                tmp = folder / f".{name}.{os.getpid()}"
+                nbformat.write(stamp_executed(copy.deepcopy(res.nb), _inputs_digest()), str(tmp))
+                os.replace(tmp, folder / name)
+            else:
+                (folder / f"{name}.failed").write_text(res.error.summary, encoding="utf-8")
+        return res
+
+    NotebookRun.execute = execute
+    config.add_cleanup(lambda: setattr(NotebookRun, "execute", run))
+
+
+@pytest.fixture(scope="session")
+def executed_notebooks(request):
+    """A callable returning the folder of the notebooks nbmake executed in this session, once every
+    notebook item of the session has run (succeeded or failed, on any worker), or ``None`` when the
+    session runs none; after ``NOTEBOOK_WAIT`` seconds it returns what is there (the site build
+    executes the rest itself)."""
+    names = sorted({Path(str(i.fspath)).name for i in request.session.items if getattr(i, "nbmake", False)})
+    folder = _session_folder(request.config)
+
+    def wait():
+        if not names:
+            return None
+        end = time.monotonic() + NOTEBOOK_WAIT
+        while time.monotonic() < end:
+            if all((folder / n).is_file() or (folder / f"{n}.failed").is_file() for n in names):
+                break
+            time.sleep(1.0)
+        return folder
+
+    return wait
+
+
+#: s; the longest a test waits for the notebooks another worker is executing
+NOTEBOOK_WAIT = 900.0
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The notebooks first, so that xdist hands them out before the site test that reads them (no
+    worker then waits for a notebook queued behind itself)."""
+    items.sort(key=lambda item: not getattr(item, "nbmake", False))

@@ -1,8 +1,10 @@
 """The static site (``servelib site``), tested the way a reader meets it: in a browser.
 
 One session fixture builds the site twice into two folders with one build cache: the first build
-executes every notebook (cold: about 2 min on the 2-core machine, most of it the notebooks and the
-two ``servelib reproduce`` runs); the second, with nothing changed, must execute none. The second
+fills its cold cache with every notebook (run alone, it executes them: about 2 min on the 2-core
+machine, most of it the notebooks and the two ``servelib reproduce`` runs; in the full suite it
+takes the outputs of the notebooks nbmake executed in the same session, see tests/conftest.py, so
+that each notebook runs once); the second, with nothing changed, must execute none. The second
 build is then served on 127.0.0.1 and every page is loaded in headless Chromium (Debian's
 ``chromium``, driven over the DevTools protocol; networking limited to loopback by a host-resolver
 rule): no console error, every image loaded, every local link answering, and the Rerun web
@@ -47,13 +49,16 @@ VIEWER_TIMEOUT = 60.0  # s; the goal is 20 s per recording (reported, not assert
 
 
 @pytest.fixture(scope="session")
-def site(tmp_path_factory):
-    """Two builds, one cache: returns (first, second) :class:`servelib.site.SiteBuild`."""
+def site(tmp_path_factory, executed_notebooks):
+    """Two builds, one cache: returns (first, second) :class:`servelib.site.SiteBuild`. The first
+    takes the outputs of the notebooks nbmake executed in this session (tests/conftest.py), where it
+    ran them, and executes the others."""
     base = tmp_path_factory.mktemp("site")
     lines = []
-    first = build_site(base / "out1", cache=base / "cache", progress=lines.append)
+    first = build_site(base / "out1", cache=base / "cache", progress=lines.append, executed=executed_notebooks)
     second = build_site(base / "out2", cache=base / "cache", progress=lines.append)
-    print(f"\n[site] cold build {first.timings['total']:.1f} s ({first.executed} notebooks executed), "
+    print(f"\n[site] cold build {first.timings['total']:.1f} s ({first.executed} notebooks into its cache, "
+          f"{first.supplied} of them from this session's nbmake run), "
           f"cached build {second.timings['total']:.1f} s ({second.executed} executed)")
     return first, second
 
@@ -183,6 +188,49 @@ def test_report_numbers_equal_results_and_ledger(site):
     prose = re.sub(r"(Secs?\.|Section|Eqs?\.)\s*[\d.\-, ]+", " ", " ".join(parser.text))
     typed = re.findall(r"\d+\.\d+", prose)
     assert not typed, f"decimal numbers outside placeholders: {typed}"
+
+
+def test_executed_notebooks_enter_the_cache_with_their_outputs(tmp_path):
+    """A notebook executed elsewhere (stamped with the current inputs, the same code cells, no error)
+    is taken into the jupyter-cache with its outputs and then matches the source notebook; a stale
+    stamp, changed code or an error output is left for the build to execute."""
+    import nbformat
+    from jupyter_cache import get_cache
+
+    from servelib.site import _supply_executed, stamp_executed
+
+    src, ran = tmp_path / "src", tmp_path / "ran"
+    src.mkdir(), ran.mkdir()
+
+    def notebook(code):
+        nb = nbformat.v4.new_notebook()
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        nb.cells = [nbformat.v4.new_markdown_cell("# t"), nbformat.v4.new_code_cell(code)]
+        return nb
+
+    for name in ("good", "stale", "changed", "error", "missing"):
+        nbformat.write(notebook(f"print({name!r})"), src / f"{name}.ipynb")
+    for name, code, stamp, output in (
+            ("good", "print('good')", "abc", nbformat.v4.new_output("stream", name="stdout", text="good\n")),
+            ("stale", "print('stale')", "old", nbformat.v4.new_output("stream", name="stdout", text="stale\n")),
+            ("changed", "print('other')", "abc", nbformat.v4.new_output("stream", name="stdout", text="other\n")),
+            ("error", "print('error')", "abc", nbformat.v4.new_output("error", ename="E", evalue="x", traceback=[]))):
+        nb = notebook(code)
+        nb.cells[1].outputs, nb.cells[1].execution_count = [output], 1
+        nb.cells[1].metadata["execution"] = {"iopub.status.idle": "2026-01-01T00:00:00Z"}  # as nbclient records
+        nbformat.write(stamp_executed(nb, "abc"), ran / f"{name}.ipynb")
+        if stamp != "abc":
+            nb.metadata["servelib"]["inputs_sha256"] = stamp
+            nbformat.write(nb, ran / f"{name}.ipynb")
+    jcache = tmp_path / "jupyter_cache"
+    assert _supply_executed(jcache, src, ran, "abc") == ["good.ipynb"]
+    cache = get_cache(str(jcache))
+    _, merged = cache.merge_match_into_notebook(nbformat.read(src / "good.ipynb", as_version=4))
+    assert merged.cells[1].outputs[0]["text"] == "good\n" and merged.cells[1].execution_count == 1
+    for name in ("stale", "changed", "error", "missing"):
+        with pytest.raises(KeyError):
+            cache.match_cache_notebook(nbformat.read(src / f"{name}.ipynb", as_version=4))
+    assert _supply_executed(jcache, src, ran, "abc") == [], "a notebook already in the cache is not taken again"
 
 
 def test_report_placeholders_fail_loudly():
