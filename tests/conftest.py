@@ -38,6 +38,27 @@ def body(model):
     return dynamics.BodyParams.from_data(model)
 
 
+
+@pytest.fixture(scope="session")
+def pipeline_run():
+    """``pipeline_run(mode, serves=pipeline.SERVES)``: :func:`servelib.pipeline.run` with the committed
+    data and its default law, computed once per worker process for each ``(mode, serves)`` and
+    handed out as a deep copy (a test may not change what the next one receives). With
+    ``SERVELIB_DATA`` set it runs afresh."""
+    from servelib import pipeline
+
+    runs = {}
+
+    def run(mode, serves=pipeline.SERVES):
+        if os.environ.get("SERVELIB_DATA"):
+            return pipeline.run(mode, serves)
+        key = (mode, tuple(serves))
+        if key not in runs:
+            runs[key] = pipeline.run(mode, key[1])
+        return copy.deepcopy(runs[key])
+
+    return run
+
 # --------------------------------------------------------------------------------------------
 # Notebooks executed once: nbmake runs every notebook of notebooks/ (one test item each); each
 # successful run is kept, stamped with the inputs digest, in a folder every xdist worker of the

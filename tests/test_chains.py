@@ -42,7 +42,7 @@ def test_paper12_file_is_the_chain_of_section_2(conv):
     assert m.body_frame_joint == {"torso": 1, "clavicle": 4, "arm": 8, "hand": 9, "racket": 12}
 
 
-def test_paper12_results_agree_with_the_committed_artifacts():
+def test_paper12_results_agree_with_the_committed_artifacts(pipeline_run):
     """The paper-mode impact posture computed through the data-described chain agrees with the
     committed results.json within the posture family's tolerance (data/replication.toml: the IK
     optimum's spread between machines, far below Table 1's printed 0.01 deg); a change of the
@@ -54,7 +54,7 @@ def test_paper12_results_agree_with_the_committed_artifacts():
     from servelib.precision import Precision
 
     committed = json.loads((Path(__file__).resolve().parent.parent / "paper" / "results.json").read_text())
-    fresh = pipeline.results_dict(pipeline.run("paper", ("flat",)))
+    fresh = pipeline.results_dict(pipeline_run("paper", ("flat",)))
     fam = Precision.from_data().family("serves.flat.q_final_deg")
     for a, b in zip(committed["serves"]["flat"]["q_final_deg"], fresh["serves"]["flat"]["q_final_deg"]):
         ok, d, tol = fam.agree(a, b)

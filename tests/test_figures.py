@@ -145,32 +145,23 @@ LABELS = ("BodyFigure1", "impactPostures", "ballFlight", "Angle7To10", "flatServ
 ARM14_LABELS = ("jointAngles", "flatServe3D", "kickServe3D", "jointTorques")
 
 
-_RUNS: dict = {}
-
-
-def _run(mode):
-    if mode not in _RUNS:
-        _RUNS[mode] = pipeline.run(mode)
-    return _RUNS[mode]
-
-
 @pytest.fixture(scope="module", params=[*pipeline.MODES, "arm14"])
-def figures(request):
+def figures(request, pipeline_run):
     if request.param == "arm14":
         import arm14_swing
 
         figs = arm14_swing.figures()
         assert set(figs) == set(ARM14_LABELS)
     else:
-        figs = build_figures(_run(request.param))
+        figs = build_figures(pipeline_run(request.param))
         assert set(figs) == set(LABELS)
     return request.param, {label: draw_and_record(f) for label, f in figs.items()}
 
 
 @pytest.fixture(scope="module")
-def figures_inputs():
+def figures_inputs(pipeline_run):
     """The flight groups of ballFlight (both modes' launches; the same in either mode's run)."""
-    res = _run("paper")
+    res = pipeline_run("paper")
     return fig_aero.flight_groups(res.launches["paper"], res.comparison, res.launches["physics"])
 
 
@@ -320,8 +311,8 @@ def test_bounce_point_of_pipeline_flights_matches_their_event(figures_inputs):
             assert np.allclose(b, f.bounce_point, atol=1e-3)
 
 
-def test_label_placement_is_deterministic():
+def test_label_placement_is_deterministic(pipeline_run):
     """Two builds of the figure whose labels are placed by search draw the same pixels."""
-    res = _run("paper")
+    res = pipeline_run("paper")
     a, b = (draw_and_record(fig_body.body_figure1(res.model)[0]).image for _ in range(2))
     assert np.array_equal(a, b)

@@ -728,11 +728,11 @@ def test_head_path_measures_closed_form():
 
 
 @pytest.fixture(scope="module")
-def fresh():
+def fresh(pipeline_run):
     """The pipeline's results dicts (paper/README.md schema) of both modes."""
     from servelib import pipeline
 
-    return {m: pipeline.results_dict(pipeline.run(m)) for m in ("paper", "physics")}
+    return {m: pipeline.results_dict(pipeline_run(m)) for m in ("paper", "physics")}
 
 
 def test_new_results_keys(fresh):

@@ -19,8 +19,8 @@ mujoco = pytest.importorskip("mujoco", reason="MuJoCo (dev extra mujoco==4.0.*) 
 
 
 @pytest.fixture(scope="module", params=pipeline.MODES)
-def run(request):
-    return pipeline.run(request.param)
+def run(request, pipeline_run):
+    return pipeline_run(request.param)
 
 
 def _load(model, body):

@@ -16,8 +16,8 @@ osim.Logger.setLevelString("warn")
 
 
 @pytest.fixture(scope="module", params=pipeline.MODES)
-def exported(request, tmp_path_factory):
-    res = pipeline.run(request.param)
+def exported(request, tmp_path_factory, pipeline_run):
+    res = pipeline_run(request.param)
     out = {}
     for s, r in res.serves.items():
         folder = tmp_path_factory.mktemp(f"osim_{request.param}_{s}")
@@ -114,7 +114,7 @@ def test_cli_export_opensim(tmp_path):
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "not a folder" in p.stderr
 
 
-def test_frame_fixed_xyz_angles():
+def test_frame_fixed_xyz_angles(pipeline_run):
     from servelib.kinematics import rodrigues
 
     ex, ey, ez = np.eye(3)
@@ -123,7 +123,7 @@ def test_frame_fixed_xyz_angles():
         R = rodrigues(ex, a) @ rodrigues(ey, b) @ rodrigues(ez, c)
         x, y, z = opensim_export.xyz_body_fixed(R)
         assert np.allclose(rodrigues(ex, x) @ rodrigues(ey, y) @ rodrigues(ez, z), R, atol=1e-12)
-    r = pipeline.run("paper", ("flat",)).serves["flat"]
+    r = pipeline_run("paper", ("flat",)).serves["flat"]
     with pytest.raises(InputError, match="finite angles"):
         opensim_export.chain_to_osim(r.model, r.body, np.zeros(11), np.zeros(12))
 

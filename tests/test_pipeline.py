@@ -20,9 +20,9 @@ P = np.polynomial.polynomial
 
 
 @pytest.fixture(scope="module", params=pipeline.MODES)
-def results(request):
+def results(request, pipeline_run):
     """results.json as the file holds it (through JSON, so only what the file carries is used)."""
-    r = json.loads(json.dumps(pipeline.results_dict(pipeline.run(request.param)), allow_nan=False))
+    r = json.loads(json.dumps(pipeline.results_dict(pipeline_run(request.param)), allow_nan=False))
     assert r["mode"] == request.param
     return r
 

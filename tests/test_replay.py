@@ -17,8 +17,8 @@ WINDOW = 0.1
 
 
 @pytest.fixture(scope="module", params=pipeline.MODES)
-def run(request):
-    return pipeline.run(request.param)
+def run(request, pipeline_run):
+    return pipeline_run(request.param)
 
 
 def test_crba_equals_pinocchio_crba(run):
@@ -122,12 +122,12 @@ def test_multiple_shooting_recovers_every_segment_of_the_swing(run):
     assert max(x.v_head_error for x in segs) <= 1e-4, run.mode
 
 
-def test_growth_predicts_the_replays_sensitivity():
+def test_growth_predicts_the_replays_sensitivity(pipeline_run):
     """The state-transition matrix of the linearisation (growth) predicts how a small deviation of
     the initial state grows in the replay itself: the most amplified unit deviation v, scaled by
     1e-7, comes out of WINDOW amplified by sigma, in the direction Phi v (both within 1 %).
     Measured: sigma = 240 for the paper-mode flat serve, agreement 2e-4."""
-    r = pipeline.run("paper", ("flat",)).serves["flat"]
+    r = pipeline_run("paper", ("flat",)).serves["flat"]
     sigma, v, Phi = replay.growth(r.model, r.body, r.swing, 0.0, WINDOW, intervals=100)
     assert sigma > 10.0  # the open loop does amplify: that is what limits whole-swing replays
     d = 1e-7

@@ -141,8 +141,8 @@ def test_left_hander_is_the_mirror_of_a_right_hander():
 
 
 # -- the design path is the pipeline's -----------------------------------------------------------------
-def test_paper_flat_through_the_stage_functions_equals_run():
-    run = pipeline.run("paper", ("flat",)).serves["flat"]
+def test_paper_flat_through_the_stage_functions_equals_run(pipeline_run):
+    run = pipeline_run("paper", ("flat",)).serves["flat"]
     launch = aero.serve_launches("paper", ("flat",))["flat"]
     P = ik.solve_serves(ChainModel.from_data(), {"flat": launch}, ik.IKParams.from_data())["flat"]
     sw = pipeline.plan_serve_swing(P, trajectory.TrajectoryParams.from_data())
@@ -153,9 +153,9 @@ def test_paper_flat_through_the_stage_functions_equals_run():
     assert np.max(np.abs(r.torques_paper.tau - run.torques_paper.tau)) <= 1e-12 * np.max(np.abs(run.torques.tau))
 
 
-def test_design_of_the_physics_flat_equals_run():
+def test_design_of_the_physics_flat_equals_run(pipeline_run):
     """serve.solve with the physics-mode flat's speed, spin, target and contact equals pipeline.run."""
-    run = pipeline.run("physics", ("flat",)).serves["flat"]
+    run = pipeline_run("physics", ("flat",)).serves["flat"]
     spec = aero.ServeSpec.from_data("flat")
     req = serve.ServeRequest(speed=spec.speed, spin=spec.spin, aim=spec.target[:2], target="body",
                              contact=aero.AeroParams.from_data().physics_impact_point)

@@ -102,13 +102,13 @@ def test_constructed_active_sets_reach_their_cells(tmp_path, postures):
     assert fake[1].as_dict() == {"variable": "hip_height", "side": "upper", "bound": h, "unit": "m"}
 
 
-def test_results_json_lists_the_bounds_the_posture_sits_on():
+def test_results_json_lists_the_bounds_the_posture_sits_on(pipeline_run):
     """serves.<s>.ik_active_bounds (paper/README.md schema) against the posture in the same dict
     and data/ik.toml's limits: theta_10 at 20 deg upper in paper mode, the hip inside its range."""
     import json
 
     from servelib import pipeline
-    res = json.loads(json.dumps(pipeline.results_dict(pipeline.run("paper", serves=("flat",)))))
+    res = json.loads(json.dumps(pipeline.results_dict(pipeline_run("paper", ("flat",)))))
     r = res["serves"]["flat"]
     p = IKParams.from_data("candidate")
     lo, hi = np.degrees(p.lower), np.degrees(p.upper)

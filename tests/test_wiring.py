@@ -37,8 +37,8 @@ _PATHS = {}  # mode -> the paths write_artifacts returned
 
 
 @pytest.fixture(scope="module")
-def runs():
-    return {m: pipeline.run(m) for m in pipeline.MODES}
+def runs(pipeline_run):
+    return {m: pipeline_run(m) for m in pipeline.MODES}
 
 
 @pytest.fixture(scope="module", params=pipeline.MODES)
