@@ -141,7 +141,20 @@ def executed_notebooks(request):
 NOTEBOOK_WAIT = 900.0
 
 
+#: The test files that take longest (each several ``servelib reproduce`` runs), handed out right
+#: after the notebooks so that the short files fill the other worker meanwhile instead of one of
+#: these starting last.
+LONG_FILES = ("test_site.py", "test_reproduce.py", "test_check.py")
+
+
 def pytest_collection_modifyitems(session, config, items):
     """The notebooks first, so that xdist hands them out before the site test that reads them (no
-    worker then waits for a notebook queued behind itself)."""
-    items.sort(key=lambda item: not getattr(item, "nbmake", False))
+    worker then waits for a notebook queued behind itself); then :data:`LONG_FILES`; then the rest
+    in their usual order."""
+    def rank(item):
+        if getattr(item, "nbmake", False):
+            return 0
+        name = Path(str(item.fspath)).name
+        return 1 + LONG_FILES.index(name) if name in LONG_FILES else 1 + len(LONG_FILES)
+
+    items.sort(key=rank)
