@@ -138,7 +138,7 @@ def executed_notebooks(request):
 
 
 #: s; the longest a test waits for the notebooks another worker is executing
-NOTEBOOK_WAIT = 900.0
+NOTEBOOK_WAIT = 600.0
 
 
 #: The test files that take longest (each several ``servelib reproduce`` runs), handed out right
@@ -149,12 +149,21 @@ LONG_FILES = ("test_site.py", "test_reproduce.py", "test_check.py")
 
 def pytest_collection_modifyitems(session, config, items):
     """The notebooks first, so that xdist hands them out before the site test that reads them (no
-    worker then waits for a notebook queued behind itself); then :data:`LONG_FILES`; then the rest
-    in their usual order."""
+    worker then waits for a notebook queued behind itself); then :data:`LONG_FILES`; then the other
+    files, those with more tests first (xdist's own order for ``--dist loadfile``, which
+    ``--no-loadscope-reorder`` in pyproject.toml turns off so that this order holds)."""
+    count = {}
+    for item in items:
+        count[str(item.fspath)] = count.get(str(item.fspath), 0) + 1
+    first = {f: i for i, f in enumerate(count)}
+
     def rank(item):
+        path = str(item.fspath)
         if getattr(item, "nbmake", False):
-            return 0
-        name = Path(str(item.fspath)).name
-        return 1 + LONG_FILES.index(name) if name in LONG_FILES else 1 + len(LONG_FILES)
+            return 0, 0, first[path]
+        name = Path(path).name
+        if name in LONG_FILES:
+            return 1, LONG_FILES.index(name), 0
+        return 2, -count[path], first[path]
 
     items.sort(key=rank)
