@@ -20,7 +20,10 @@ import pytest
 from servelib import aero, body, cli, dynamics, ik, pipeline, serve, trajectory
 from servelib.errors import InputError, ServelibError
 from servelib.kinematics import ChainModel, forward_kinematics
-from servelib.params import load
+from servelib.params import data_dir, load
+
+#: The refusal of an unknown chain lists the chain files of the data folder.
+CHAIN_CHOICES = f"model chain must be one of {tuple(sorted(p.stem for p in (data_dir() / 'chains').glob('*.toml')))}"
 
 RPM = 2 * np.pi / 60
 
@@ -340,17 +343,17 @@ BAD = {  # id: (request tables, substrings every message must contain)
     "unknown table": ({"ball": {"speed": 40}, "racket": {}}, ["unknown table [racket]"]),
     "missing speed": ({"aim": {"target": "T"}}, ["ball.speed is required"]),
     "unknown chain": ({"ball": {"speed": 40}, "model": {"chain": "anatomical"}},
-                      ["model chain must be one of ('arm14', 'paper12')", "'anatomical'"]),
+                      [CHAIN_CHOICES, "'anatomical'"]),
     "chain as a number": ({"ball": {"speed": 40}, "model": {"chain": 14}},
-                          ["model chain must be one of ('arm14', 'paper12')", "got 14"]),
+                          [CHAIN_CHOICES, "got 14"]),
     "chain of another case": ({"ball": {"speed": 40}, "model": {"chain": "ARM14"}},
-                              ["model chain must be one of ('arm14', 'paper12')", "'ARM14'"]),
+                              [CHAIN_CHOICES, "'ARM14'"]),
     "chain as a path": ({"ball": {"speed": 40}, "model": {"chain": "chains/arm14"}},
-                        ["model chain must be one of ('arm14', 'paper12')", "'chains/arm14'"]),
+                        [CHAIN_CHOICES, "'chains/arm14'"]),
     "empty chain": ({"ball": {"speed": 40}, "model": {"chain": ""}},
-                    ["model chain must be one of ('arm14', 'paper12')", "got ''"]),
+                    [CHAIN_CHOICES, "got ''"]),
     "unknown law": ({"ball": {"speed": 40}, "model": {"law": "fastest"}},
-                    ["model law must be one of ('paper', 'min_jerk', 'effort', 'torque')", "'fastest'"]),
+                    ["model law must be one of ('paper', 'min_jerk', 'effort', 'torque', 'predictive')", "'fastest'"]),
     "T too short": ({"ball": {"speed": 40}, "model": {"T": 0.05}},
                     ["model T = 0.05 s is outside the allowed range [0.15, 0.6]", "the nearest allowed is model T = 0.15 s"]),
     "too tall": ({"ball": {"speed": 40}, "player": {"height": 2.6}},
@@ -564,7 +567,7 @@ def test_unknown_chain_flag_exits_2_naming_the_chains(tmp_path, capsys):
     out = tmp_path / "o"
     assert cli.main(["serve", "--speed", "40", "--chain", "arm15", "--out", str(out)]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and "model chain must be one of ('arm14', 'paper12')" in lines[0] and "'arm15'" in lines[0]
+    assert len(lines) == 1 and CHAIN_CHOICES in lines[0] and "'arm15'" in lines[0]
     assert not out.exists()
 
 
