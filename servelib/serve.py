@@ -1258,7 +1258,8 @@ def cap_checks(d: Design, lim: PlausibilityLimits) -> tuple:
         v, c = float(np.rad2deg(abs(r.qd[-1, j]))), float(np.rad2deg(caps[j]))
         out.append(_check("speed cap at impact", f"theta{j + 1}", v, "deg/s", v < lim.at_cap_fraction * c,
                           f"< {100 * lim.at_cap_fraction:.0f} % of the cap {c:.0f} deg/s",
-                          f"theta{j + 1} at {100 * v / c:.0f} % of its speed cap at impact ({v:.0f} of {c:.0f} deg/s)"))
+                          f"{_joint(r.model, f'theta{j + 1}')} at {100 * v / c:.0f} % of its speed cap at impact "
+                          f"({v:.0f} of {c:.0f} deg/s)"))
     return out, caps
 
 
@@ -1271,10 +1272,13 @@ def rom_checks(r: pipeline.ServeResult, lim: PlausibilityLimits) -> list:
 
 
 def _joint(model, key: str) -> str:
-    """``"theta2 (torso flexion/extension)"``: a joint key with its label (the label's own
-    ``θ<j>`` prefix dropped)."""
-    label = re.sub(r"^θ\d+\s*", "", model.labels[int(key[5:]) - 1])
-    return f"{key} ({label})"
+    """``"theta2 (torso flexion/extension)"`` on the paper's chain, ``"q10 (forearm
+    pronation/supination)"`` on a chain whose joints are ``q`` (its ``[presentation]`` symbol): a
+    joint key ``theta<j>`` of results.json in the chain's own words (the label's own ``θ<j>`` prefix
+    dropped)."""
+    j = int(key[5:])
+    label = re.sub(r"^θ\d+\s*", "", model.labels[j - 1])
+    return f"{model.presentation.symbol}{j} ({label})"
 
 
 def trunk_check(r: pipeline.ServeResult, lim: PlausibilityLimits) -> dict:

@@ -1035,3 +1035,13 @@ def test_a_swing_the_law_does_not_solve_is_refused_with_a_duration_that_does(mon
     with pytest.raises(SolverError, match='the torque law solves it') as e:
         serve.solve(serve.ServeRequest.from_dict(tables))
     assert serve.solve(serve.ServeRequest.from_dict({**tables, "model": {"law": "torque"}})).result.law == "torque"
+
+
+def test_verdict_names_joints_in_the_chains_own_symbol():
+    # The paper's chain says theta<j>, an anatomical chain q<j>, each with the label its file gives.
+    import tomllib
+
+    arm = ChainModel.from_data(chain="arm14")
+    label = tomllib.loads((data_dir() / "chains" / "arm14.toml").read_text())["joint"]["10"]["label"]["value"]
+    assert serve._joint(arm, "theta10") == f"q10 ({label})"
+    assert serve._joint(ChainModel.from_data(), "theta3").startswith("theta3 (")
