@@ -41,7 +41,8 @@ from servelib.pipeline import MODES, SERVES, PipelineResult, _stage, results_dic
 def write_trajectory_figures(res: PipelineResult, out_dir) -> list:
     """``Angle7To10``, ``flat/slice/kickServe3D`` and ``TSweep`` of ``res`` into ``out_dir``: the
     pipeline's samples ``(s, q)``, snapshots at ``snapshot_s``, head paths of ``head_path_samples``
-    points, the T sweeps and chosen T (``servelib.figures.trajectory.make_trajectory_figures``)."""
+    points, the paper cubic's T sweeps (none on another law) and chosen T
+    (``servelib.figures.trajectory.make_trajectory_figures``)."""
     rs, cfg = res.serves, res.config
     samples = {s: (r.s, r.q) for s, r in rs.items()}
     snaps = {s: pipeline.result_snapshots(r, cfg.snapshot_s) for s, r in rs.items()}
@@ -49,8 +50,8 @@ def write_trajectory_figures(res: PipelineResult, out_dir) -> list:
              for s, r in rs.items()}
     tp = trajectory.TrajectoryParams.from_data()
     return fig_traj.make_trajectory_figures(
-        out_dir, samples, snaps, {s: r.sweep for s, r in rs.items()},
-        {s: r.swing.T for s, r in rs.items()}, (tp.T_min, tp.T_max), paths=paths, mode=res.mode)
+        out_dir, samples, snaps, {s: r.sweep for s, r in rs.items() if r.sweep is not None} or None,
+        {s: r.T for s, r in rs.items()}, (tp.T_min, tp.T_max), paths=paths, mode=res.mode)
 
 
 def write_stage_figures(res: PipelineResult, figs: Path, content: dict) -> list:

@@ -4,7 +4,8 @@ One call per stage, data flowing one way (Sec. 3 -> Sec. 4 -> Sec. 5)::
 
     aero.serve_launches(mode)          ball at impact: impact point, launch velocity, spin
     ik.solve_serves(...)               impact model (racket velocity, face normal) + IK posture
-    trajectory.choose_T / plan_swing   cubic law, KKT closed form and cvxpy/OSQP
+    laws.plan(law, ...)                the swing of a trajectory law (default the paper's cubic,
+                                       KKT closed form and cvxpy/OSQP, with its T sweep)
     dynamics.inverse_dynamics(_paper)  exact virtual power, and the paper's finite-difference recipe
 
 :func:`run` returns a :class:`PipelineResult`; :func:`results_dict` turns it into the
@@ -60,18 +61,18 @@ class ServeResult:
     ``t`` (N,) s from the start of the swing; ``s = t / T``; ``q, qd, qdd`` (N, 12) rad, rad/s,
     rad/s^2 (paper order); ``chain`` the FK of ``q`` (body frame of ``posture.model``); ``v_head``
     (N, 3) racket-head velocity, m/s; ``torques`` the exact path and ``torques_paper`` the paper's
-    recipe (N m). ``law`` names the trajectory law of :mod:`servelib.laws` that gave ``q``;
-    ``law_result`` is its :class:`~servelib.laws.LawResult` (``None`` for the paper's cubic, whose
-    ``swing`` is the trajectory; ``swing``, ``swing_time`` and ``sweep`` always hold the cubic).
+    recipe (N m). ``law_result`` is the one swing of the serve, the
+    :class:`~servelib.laws.LawResult` of the trajectory law of :mod:`servelib.laws` that gave ``q``
+    (``law`` names it); for the paper's cubic its ``info`` holds the cubic's
+    :class:`~servelib.trajectory.Trajectory` (KKT residual and multipliers, solver agreement), the
+    rule's :class:`~servelib.trajectory.SwingTime` and the T sweep (:attr:`swing`,
+    :attr:`swing_time`, :attr:`sweep` read them; ``None`` for another law).
     """
 
     serve: str
     mode: str
     launch: aero.ServeLaunch
     posture: ik.ServePosture
-    swing_time: trajectory.SwingTime
-    sweep: trajectory.TSweep
-    swing: trajectory.Trajectory
     t: np.ndarray
     s: np.ndarray
     q: np.ndarray
@@ -82,8 +83,7 @@ class ServeResult:
     torques: dynamics.Torques
     torques_paper: dynamics.Torques
     body: dynamics.BodyParams
-    law: str = laws.DEFAULT_LAW
-    law_result: laws.LawResult | None = None
+    law_result: laws.LawResult
     #: ``{law: LawComparison}`` of :mod:`servelib.laws.compare` (``run(compare=...)``), else None.
     laws: dict | None = None
     #: The multiple-shooting forward-dynamics replay of the swing (``servelib.replay.shooting_path``),
@@ -92,6 +92,31 @@ class ServeResult:
     #: The prescribed vertical hip drive of the swing (:mod:`servelib.hipdrive`) on a chain with
     #: legs, else None (the hip stands still at the IK's height).
     hip: object = None
+
+    @property
+    def law(self) -> str:
+        """The name of the swing's law (:data:`servelib.laws.LAWS`)."""
+        return self.law_result.law
+
+    @property
+    def T(self) -> float:
+        """The swing's duration from theta^I to impact, s."""
+        return float(self.law_result.T)
+
+    @property
+    def swing(self) -> trajectory.Trajectory | None:
+        """The paper's cubic (its law's ``info["trajectory"]``), ``None`` for another law."""
+        return self.law_result.info.get("trajectory")
+
+    @property
+    def swing_time(self) -> trajectory.SwingTime | None:
+        """How the cubic's ``T`` was chosen (its law's ``info["swing_time"]``), ``None`` for another law."""
+        return self.law_result.info.get("swing_time")
+
+    @property
+    def sweep(self) -> trajectory.TSweep | None:
+        """The cubic's KKT residual over the T grid (its law's ``info["sweep"]``), ``None`` for another law."""
+        return self.law_result.info.get("sweep")
 
     @property
     def model(self) -> ChainModel:
@@ -227,7 +252,7 @@ def start(mode: str = "paper", serves=SERVES, *, progress=None, law: str = laws.
     with _stage("inverse dynamics (Sec. 5)", timings, progress):
         for s in serves:
             P = postures[s]
-            out[s] = serve_result(launches[s], P, *swings[s], dynamics.BodyParams.from_data(P.model), cfg)
+            out[s] = serve_result(launches[s], P, swings[s], dynamics.BodyParams.from_data(P.model), cfg)
     early = PipelineResult(mode=mode, serves=out, comparison=comparison, launches=both, model=model,
                            config=cfg, timings=timings, unavailable=unavailable, law=law)
     law_jobs = {}
@@ -237,7 +262,7 @@ def start(mode: str = "paper", serves=SERVES, *, progress=None, law: str = laws.
             r = out[s]
             law_jobs[s] = {name: pool.submit(compare_law, r, name, tp, cfg.samples, goals) for name in compare}
     replay_jobs = {} if not replay else {s: pool.submit(replay_swing, r, cfg) for s, r in out.items()
-                                         if r.law_result is None}
+                                         if r.swing is not None}
     return PendingRun(early, law_jobs, replay_jobs, compare, progress)
 
 
@@ -250,13 +275,13 @@ def lc_plausibility(tp: trajectory.TrajectoryParams):
 
 def compare_law(r: ServeResult, name: str, tp: trajectory.TrajectoryParams, samples: int, goals):
     """One law's :class:`servelib.laws.compare.LawComparison` for the serve of ``r`` at ``samples``
-    uniform times: the pipeline's own swing when ``name`` is ``r.law`` (not the cubic), else the
-    law planned between the same end states for ``r.body``."""
+    uniform times: the pipeline's own swing when ``name`` is ``r.law``, else the law planned between
+    the same end states for ``r.body``."""
     from servelib.laws import compare as lc
 
     P = r.posture
     settings = laws.LawSettings.from_data(P.model, traj=tp)
-    res = r.law_result if (r.law_result is not None and name == r.law) else laws.plan(
+    res = r.law_result if name == r.law else laws.plan(
         name, P.model, tp.q_initial, P.ik.q, P.racket.v_racket_W, traj=tp, body=r.body, settings=settings)
     return lc.law_comparison(P.model, r.body, res, samples, goals, settings.speed_cap)
 
@@ -272,47 +297,36 @@ def replay_swing(r: ServeResult, cfg: PipelineConfig):
 def plan_serve_swing(posture: ik.ServePosture, tp: trajectory.TrajectoryParams, T: float | None = None,
                      law: str = laws.DEFAULT_LAW, body: dynamics.BodyParams | None = None, *,
                      cross_check: bool = True):
-    """The trajectory stage of one serve (Sec. 4): ``(swing_time, swing, sweep, law_result)``.
+    """The trajectory stage of one serve (Sec. 4): the :class:`servelib.laws.LawResult` of ``law``
+    (:func:`servelib.laws.plan`) from ``tp.q_initial`` to the posture's ``q^(F)`` with the impact
+    model's racket-head velocity, for ``body`` (default: ``data/body.toml``'s subject on the
+    posture's chain) and the chain's hip drive (:func:`servelib.hipdrive.drive_for`).
 
-    ``T`` (s) is the rule's choice (:func:`servelib.trajectory.choose_T`, ``data/trajectory.toml``)
-    when ``None``, else the given duration (``rule = "requested"``); the swing is the cubic law
-    planned by :func:`servelib.trajectory.plan_swing` from ``tp.q_initial`` to the posture's
-    ``q^(F)`` with the impact model's racket-head velocity, and the sweep is the residual check over
-    ``tp.sweep_T``. For another ``law`` of :mod:`servelib.laws`, ``law_result`` is that law's swing
-    between the same end states (``T`` as given, or the law's own choice) for ``body`` (default:
-    ``data/body.toml``'s subject on the posture's chain), else ``None``. ``cross_check``: solve the
-    cubic's QP with OSQP too (:func:`servelib.trajectory.plan_swing`; ``servelib serve`` skips it
-    unless asked).
+    ``T`` (s): the given duration, or ``None`` for the law's own choice (the paper's cubic: the rule
+    of ``data/trajectory.toml``, :func:`servelib.trajectory.choose_T`). The cubic's ``info`` also
+    holds its T sweep (the residual check over ``tp.sweep_T``) and, with a given ``T``, the rule's
+    record with ``rule = "requested"``. ``cross_check``: solve the cubic's QP with OSQP too
+    (:func:`servelib.trajectory.plan_swing`; ``servelib serve`` skips it unless asked).
     """
-    P, v = posture, posture.racket.v_racket_W
-    choice = trajectory.choose_T(P.model, tp.q_initial, P.ik.q, v, tp)
-    if T is not None:
-        Q0, Q1, Q2 = choice.effort_coefficients
-        choice = dataclasses.replace(choice, T=float(T), at_bound=False, rule="requested",
-                                     effort=float(Q0 / T + Q1 + Q2 * T))
-    swing = trajectory.plan_swing(P.model, tp.q_initial, P.ik.q, v, choice.T, tp, cross_check=cross_check)
-    sweep = trajectory.sweep_T(P.model, tp.q_initial, P.ik.q, v, tp.sweep_T, free=tp.free)
-    alt = None if law == laws.DEFAULT_LAW else laws.plan(
-        law, P.model, tp.q_initial, P.ik.q, v, T, traj=tp,
-        body=body if body is not None else dynamics.BodyParams.from_data(P.model), hip=hipdrive.drive_for(P.model))
-    return choice, swing, sweep, alt
+    P = posture
+    options = {"cross_check": cross_check, "sweep": True} if law == laws.DEFAULT_LAW else {}
+    return laws.plan(law, P.model, tp.q_initial, P.ik.q, P.racket.v_racket_W, T, traj=tp,
+                     body=body if body is not None else dynamics.BodyParams.from_data(P.model),
+                     hip=hipdrive.drive_for(P.model), **options)
 
 
-def serve_result(launch: aero.ServeLaunch, posture: ik.ServePosture, swing_time: trajectory.SwingTime,
-                 swing: trajectory.Trajectory, sweep: trajectory.TSweep, law_result, body: dynamics.BodyParams,
-                 cfg: PipelineConfig) -> ServeResult:
+def serve_result(launch: aero.ServeLaunch, posture: ik.ServePosture, law_result: laws.LawResult,
+                 body: dynamics.BodyParams, cfg: PipelineConfig) -> ServeResult:
     """The inverse-dynamics stage of one serve (Sec. 5) on ``cfg.samples`` times over ``[0, T]``:
     the exact virtual-power torques and the paper's finite-difference recipe (step
-    ``cfg.recipe_step``) for ``body`` on the posture's chain, along the paper's cubic ``swing`` or,
-    when ``law_result`` is given (a :class:`servelib.laws.LawResult`), along that law's swing.
+    ``cfg.recipe_step``) for ``body`` on the posture's chain, along the swing ``law_result`` (a
+    :class:`servelib.laws.LawResult`, :func:`plan_serve_swing`).
 
-    On a chain with a hip drive (:func:`servelib.hipdrive.drive_for`) the torques include the
+    On a chain with a hip drive (``law_result.hip``) the torques include the
     hip's prescribed acceleration, and the chain's points and the racket-head velocity are the
     world ones (the posture shifted by the hip's height and moving with its speed)."""
     P = posture
-    path = (lambda tt, sw=swing: trajectory.evaluate(sw, tt)) if law_result is None else law_result.evaluate
-    T = swing.T if law_result is None else law_result.T
-    drive = hipdrive.drive_for(P.model) if law_result is None else law_result.hip
+    path, T, drive = law_result.evaluate, law_result.T, law_result.hip
     t = np.linspace(0.0, T, cfg.samples)
     q, qd, qdd = path(t)
     a_root = None if drive is None else drive.a_root(t, T)
@@ -324,22 +338,20 @@ def serve_result(launch: aero.ServeLaunch, posture: ik.ServePosture, swing_time:
     tau = dynamics.inverse_dynamics(P.model, body, q, qd, qdd, a_root)
     tau_paper = dynamics.inverse_dynamics_paper(P.model, body, lambda tt: path(tt)[0], t, h=cfg.recipe_step,
                                                 a_root=a_root)
-    return ServeResult(serve=launch.serve, mode=launch.mode, launch=launch, posture=P, swing_time=swing_time,
-                       sweep=sweep, swing=swing, t=t, s=t / T, q=q, qd=qd, qdd=qdd,
-                       chain=chain, v_head=v_head, torques=tau, torques_paper=tau_paper, body=body,
-                       law=laws.DEFAULT_LAW if law_result is None else law_result.law, law_result=law_result,
-                       hip=drive)
+    return ServeResult(serve=launch.serve, mode=launch.mode, launch=launch, posture=P, t=t, s=t / T, q=q,
+                       qd=qd, qdd=qdd, chain=chain, v_head=v_head, torques=tau, torques_paper=tau_paper,
+                       body=body, law_result=law_result, hip=drive)
 
 
 def result_snapshots(r: ServeResult, s) -> trajectory.Snapshots:
     """Postures, world forward kinematics and racket-head velocities of the swing ``r`` was computed
-    along (the paper's cubic, or ``r.law_result``'s law) at normalised times ``s`` (1): the
+    along (``r.law_result``) at normalised times ``s`` (1): the
     kinogram's and the head path's samples. With a hip drive the points move with the hip and the
     velocities include its speed, as ``r.chain`` and ``r.v_head`` do."""
     s = np.atleast_1d(np.asarray(s, dtype=float))
-    T = float(r.swing.T if r.law_result is None else r.law_result.T)
+    T = r.T
     t = s * T
-    q, qd, _ = (trajectory.evaluate(r.swing, t) if r.law_result is None else r.law_result.evaluate(t))
+    q, qd, _ = r.law_result.evaluate(t)
     st = forward_kinematics(r.model, q)
     v = np.einsum("kij,kj->ki", head_jacobian(r.model, st), qd)
     if r.hip is not None:
@@ -381,6 +393,21 @@ def head_path_measures(chain: ChainState, model: ChainModel) -> dict:
             "lateral": _list(to_court(model, head)[:, 0])}
 
 
+def cubic_entry(law_result: laws.LawResult) -> dict:
+    """The paper cubic's diagnostics of ``results.json`` (``T_rule``, ``kkt_residual``,
+    ``kkt_multipliers``, ``kkt_residual_sweep``, ``solver_agreement``) read from its
+    :class:`~servelib.laws.LawResult` ``info`` (:func:`servelib.laws.paper.plan`); ``{}`` for a law
+    whose ``info`` has no cubic."""
+    info = law_result.info
+    sw, sweep, choice = info.get("trajectory"), info.get("sweep"), info.get("swing_time")
+    if sw is None or sweep is None or choice is None:
+        return {}
+    return {"T_rule": choice.rule, "kkt_residual": float(sw.kkt.residual), "kkt_multipliers": _list(sw.kkt.multipliers),
+            "kkt_residual_sweep": {"T": _list(sweep.T), "residual": _list(sweep.residual),
+                                   "objective": _list(sweep.objective)},
+            "solver_agreement": None if sw.agreement is None else float(sw.agreement)}
+
+
 def serve_entry(r: ServeResult, launch_velocity: dict) -> dict:
     """One serve's entry of ``results.json`` (schema: ``paper/README.md``), JSON-ready.
 
@@ -406,12 +433,7 @@ def serve_entry(r: ServeResult, launch_velocity: dict) -> dict:
         "q_final_deg": _list(np.rad2deg(P.ik.q)), "normal_dot": float(P.ik.dot),
         "head_position_error": float(P.ik.position_error), "hip_height": float(P.ik.hip_height),
         "ik_active_bounds": [b.as_dict() for b in P.ik.active_bounds],
-        "T": float(r.swing.T if r.law_result is None else r.law_result.T), "T_rule": r.swing_time.rule,
-        "kkt_residual": float(r.swing.kkt.residual),
-        "kkt_multipliers": _list(r.swing.kkt.multipliers),
-        "kkt_residual_sweep": {"T": _list(r.sweep.T), "residual": _list(r.sweep.residual),
-                               "objective": _list(r.sweep.objective)},
-        "solver_agreement": None if r.swing.agreement is None else float(r.swing.agreement),
+        "T": r.T, **cubic_entry(r.law_result),
         "recipe_error": r.recipe_error,
         "tau_peak": {f"theta{j + 1}": float(np.max(np.abs(r.torques.tau[:, j]))) for j in range(r.torques.tau.shape[1])},
         "head_path": head_path_measures(r.chain, r.model),

@@ -898,7 +898,7 @@ def solve(req: ServeRequest, *, progress=None, cross_check: bool = False) -> Des
                 raise
             raise SolverError(f"{exc}; {fix}") from exc
     with pipeline._stage("inverse dynamics (Sec. 5)", timings, progress):
-        res = pipeline.serve_result(launch, P, *swing, player_body, cfg)
+        res = pipeline.serve_result(launch, P, swing, player_body, cfg)
     return Design(request=req, result=res, side=side, timings=timings, warnings=tuple(request_warnings(req)))
 
 
@@ -931,7 +931,7 @@ def swing_fix(req: ServeRequest, P, tp, player_body) -> str | None:
     failed = req.T
     if failed is None:   # the law's own choice of T: the torque law takes the effort law's, the effort law its own
         try:
-            failed = pipeline.plan_serve_swing(P, tp, None, law="effort", body=player_body, cross_check=False)[3].T
+            failed = pipeline.plan_serve_swing(P, tp, None, law="effort", body=player_body, cross_check=False).T
         except ServelibError:
             failed = float(np.median(grid))
     order = [t for t in grid[np.argsort(np.abs(grid - failed), kind="stable")] if not np.isclose(t, failed)]
@@ -1246,7 +1246,7 @@ def how_T_was_chosen(d: Design) -> str:
     r, req = d.result, d.request
     if req.T is not None:
         return "requested (model.T)"
-    if r.law_result is None:
+    if r.swing_time is not None:
         return f"the cubic's rule {r.swing_time.rule!r} (data/trajectory.toml)"
     if r.law_result.info.get("T_grid") is not None:
         n = len(r.law_result.info["T_grid"]["T"])
@@ -1280,7 +1280,7 @@ def swing_record(d: Design) -> dict:
     scalar entries of its ``info`` (QP iterations, external-rotation rounds and violation, ...)."""
     r, req = d.result, d.request
     excess = limit_excess(d)
-    if r.law_result is None:
+    if r.swing is not None:
         sw = r.swing
         return {"law": "paper", "T": float(sw.T), "T_chosen_by": how_T_was_chosen(d), "T_rule": r.swing_time.rule,
                 "solver": "closed form KKT (Sec. 4)", "status": "solved", "iterations": 0, "stop": "closed form",
@@ -1311,8 +1311,8 @@ def results(d: Design, provenance: dict | None = None) -> dict:
     r, pl = d.result, plausibility(d)
     entry = pipeline.serve_entry(r, {"paper": None, "physics": None,
                                      "physics_mode": pipeline._list(r.launch.launch_velocity)})
-    if r.law_result is not None:
-        entry = {k: v for k, v in entry.items() if k not in CUBIC_FIELDS} | {"law": r.law_result.law}
+    if r.swing is None:
+        entry = entry | {"law": r.law}
     out = {"mode": "design", "chain": r.model.name,
            "frame": ("paper frame: x toward the server's dominant side, y toward the net, z up; the "
                      "request's court points are mirrored x -> -x for a left-hander"),
@@ -1391,8 +1391,6 @@ def design_figures(d: Design) -> dict:
     ``Angle7To10``, ``<kind>Serve3D`` (kinogram at ``data/pipeline.toml`` ``snapshot_s`` in the
     fixed court frame: a left-hander is drawn mirrored ``x -> -x``, as seen on court) and
     ``torque7..10`` (on another chain ``jointAngles``, ``<kind>Serve3D``, ``jointTorques``)."""
-    import matplotlib.pyplot as plt
-
     from servelib.figures import dynamics as fig_dyn
     from servelib.figures import trajectory as fig_traj
 
@@ -1403,9 +1401,9 @@ def design_figures(d: Design) -> dict:
     paths = {k: head if hand_sign(pl) > 0 else mirror_x(head)}
     tp = trajectory.TrajectoryParams.from_data()
     model = None if r.model.presentation.paper else r.model   # the paper's figures
-    figs = fig_traj.trajectory_figures({k: (r.s, r.q)}, snaps, {k: r.sweep}, {k: r.swing.T},
+    # no TSweep: the residual-flatness check of Sec. 4.3 is in results.json
+    figs = fig_traj.trajectory_figures({k: (r.s, r.q)}, snaps, None, {k: r.T},
                                        (tp.T_min, tp.T_max), paths=paths, model=model)
-    plt.close(figs.pop("TSweep"))  # the residual-flatness check of Sec. 4.3 is in results.json
     figs.update(fig_dyn.torque_figures({k: r.torques}, {k: r.s}, model=model))
     title = figs[fig_traj.LABELS_3D[k]]._suptitle
     if hand_sign(pl) < 0 and title is not None:
@@ -1604,8 +1602,8 @@ def summary_line(d: Design) -> str:
     net = r.launch.judgement.net_clearance
     head = (f"{d.what} ({req.player.height:.2f} m, {req.player.mass:.0f} kg, {req.player.sex}, "
             f"{req.player.hand}-handed, {req.court} court): bounces at {_fmt_point(b)} m, clears the net by "
-            f"{net * 1e3:.0f} mm; T = {r.swing.T if r.law_result is None else r.law_result.T:.3f} s"
-            f"{'' if r.law_result is None else f' ({r.law_result.law} law)'}, "
+            f"{net * 1e3:.0f} mm; T = {r.T:.3f} s"
+            f"{'' if r.law == laws.DEFAULT_LAW else f' ({r.law} law)'}, "
             f"hip {r.posture.ik.hip_height:.2f} m, racket head "
             f"{float(np.linalg.norm(r.posture.racket.v_racket_W)):.1f} m/s; ")
     said = "; " + verdict(plausibility(d))

@@ -146,7 +146,7 @@ def test_paper_flat_through_the_stage_functions_equals_run():
     launch = aero.serve_launches("paper", ("flat",))["flat"]
     P = ik.solve_serves(ChainModel.from_data(), {"flat": launch}, ik.IKParams.from_data())["flat"]
     sw = pipeline.plan_serve_swing(P, trajectory.TrajectoryParams.from_data())
-    r = pipeline.serve_result(launch, P, *sw, body.player_body(body.Player.subject(), P.model),
+    r = pipeline.serve_result(launch, P, sw, body.player_body(body.Player.subject(), P.model),
                               pipeline.PipelineConfig.from_data())
     np.testing.assert_allclose(r.q, run.q, atol=1e-12)
     assert np.max(np.abs(r.torques.tau - run.torques.tau)) <= 1e-12 * np.max(np.abs(run.torques.tau))

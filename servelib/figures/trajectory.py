@@ -245,8 +245,9 @@ def trajectory_figures(samples: dict, snaps: dict, sweeps: dict, chosen: dict, i
 
     ``samples``: for :func:`angle7to10` / :func:`joint_angles`; ``snaps``: ``{serve: Snapshots}``
     (the kinograms share one velocity-arrow scale, :data:`VELOCITY_ARROW` for the fastest head of all
-    serves); ``sweeps``, ``chosen``, ``interval``: for :func:`tsweep`; ``paths``: ``{serve: head
-    path (n, 3) m}``; ``model``: the chain the samples are of (default the paper's).
+    serves); ``sweeps``, ``chosen``, ``interval``: for :func:`tsweep` (``sweeps=None``: no TSweep);
+    ``paths``: ``{serve: head path (n, 3) m}``; ``model``: the chain the samples are of (default the
+    paper's).
     """
     label, fig = angle_figure(samples, model)
     figs = {label: fig}
@@ -254,7 +255,8 @@ def trajectory_figures(samples: dict, snaps: dict, sweeps: dict, chosen: dict, i
     for serve, sn in snaps.items():
         figs[LABELS_3D[serve]] = serve3d(sn, serve, v_scale=VELOCITY_ARROW / vmax,
                                          path=None if paths is None else paths.get(serve))[0]
-    figs["TSweep"] = tsweep(sweeps, chosen, interval)[0]
+    if sweeps is not None:
+        figs["TSweep"] = tsweep(sweeps, chosen, interval)[0]
     return figs
 
 
