@@ -204,3 +204,34 @@ def test_pipeline_runs_a_law_and_records_it(tp):
     assert d["law"] == "effort" and d["serves"]["flat"]["T"] == r.law_result.T
     with pytest.raises(InputError, match="law must be one of"):
         pipeline.run("physics", ("flat",), law="fastest")
+
+
+def test_paper_law_info_holds_the_cubic_diagnostics(serves, tp):
+    """With ``sweep=True`` the cubic's LawResult carries the T sweep over ``tp.sweep_T`` (each
+    entry the fixed-T cubic's own KKT residual and objective) and, at a given T, the rule's record
+    marked "requested" with the kinetic effort Q0/T + Q1 + Q2 T of its coefficients."""
+    model, qF, v, _ = serves[("paper", "flat")]
+    T = 0.31
+    r = laws.plan("paper", model, tp.q_initial, qF, v, T, traj=tp, sweep=True, cross_check=False)
+    sw, ch, grid = r.info["trajectory"], r.info["swing_time"], r.info["sweep"]
+    assert r.T == T and sw.T == T and r.info["agreement"] is None and sw.osqp is None
+    Q0, Q1, Q2 = ch.effort_coefficients
+    assert ch.rule == "requested" and ch.T == T and ch.effort == pytest.approx(Q0 / T + Q1 + Q2 * T, rel=1e-14)
+    np.testing.assert_array_equal(grid.T, tp.sweep_T)
+    for k in (0, len(grid.T) // 2, len(grid.T) - 1):
+        one = trajectory.plan_swing(model, tp.q_initial, qF, v, float(grid.T[k]), tp, cross_check=False)
+        assert grid.residual[k] == pytest.approx(one.kkt.residual, rel=1e-6, abs=1e-12)
+        assert grid.objective[k] == pytest.approx(one.kkt.objective, rel=1e-9)
+    plain = laws.plan("paper", model, tp.q_initial, qF, v, T, traj=tp)
+    assert plain.info["sweep"] is None and plain.info["swing_time"] is None
+
+
+def test_pipeline_on_another_law_has_no_cubic_fields():
+    """A result holds one swing: on another law results.json has no cubic diagnostics."""
+    from servelib import pipeline
+
+    res = pipeline.run("paper", ("flat",), law="min_jerk")
+    r = res.serves["flat"]
+    assert r.swing is None and r.sweep is None and r.swing_time is None and r.T == r.law_result.T
+    entry = pipeline.results_dict(res)["serves"]["flat"]
+    assert not {"T_rule", "kkt_residual", "kkt_multipliers", "kkt_residual_sweep", "solver_agreement"} & set(entry)
