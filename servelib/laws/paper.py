@@ -2,8 +2,9 @@
 
 A thin wrapper of :func:`servelib.trajectory.plan_swing` (closed form, cross-checked by cvxpy/OSQP)
 and, when ``T`` is not given, :func:`servelib.trajectory.choose_T` (the rule of
-``data/trajectory.toml``): the same calls, in the same order, as :func:`servelib.pipeline.run`, so
-its trajectories are bit for bit those of the pipeline's default.
+``data/trajectory.toml``). The pipeline plans its default swing here (with ``sweep=True``: the
+residual check over the T grid of Sec. 4.3, :func:`servelib.trajectory.sweep_T`, joins the
+result's ``info``).
 """
 
 from __future__ import annotations
