@@ -27,6 +27,7 @@ about ``+n_j``).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -244,10 +245,27 @@ def inverse_dynamics(model, body, q, qd, qdd, a_root=None):
             np.stack([np.broadcast_to(x, (N,)) for x in vh], 1))
 
 
+def import_casadi():
+    """The ``casadi`` module, or :class:`~servelib.errors.SolverError` when it cannot load because
+    this process loaded OpenSim first: OpenSim 4.6's wheel bundles its own CasADi (3.6.5) under the
+    library name of the ``casadi`` package's (``libcasadi.so.3.7``), and one process holds only one."""
+    try:
+        import casadi
+    except ImportError as exc:
+        if "opensim" in sys.modules:
+            from servelib.errors import SolverError
+
+            raise SolverError("CasADi cannot load in a process that has already loaded OpenSim (OpenSim 4.6 "
+                              "bundles its own CasADi under the same library name): run the predictive law "
+                              "in a process of its own") from exc
+        raise
+    return casadi
+
+
 def casadi_function(model, body, name: str = "newton_euler"):
     """A ``casadi.Function`` ``(q, qd, qdd, a_root) -> (tau, r_head, v_head)`` (SX graph of
     :func:`newton_euler`; vectors of n_joints, n_joints, n_joints, 3 entries)."""
-    import casadi
+    casadi = import_casadi()
 
     tb = tables(model, body)
     n = tb.n_joints

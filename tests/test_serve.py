@@ -773,9 +773,11 @@ def _expected_failures(d) -> dict:
     tol = raw("serve.toml")["plausibility"]["rom_tolerance"]["value"]
     if r.model.name == "paper12":
         lim, trunk = raw("ik.toml")["limits"]["candidate"], [1, 2, 3]
+        symbol = raw("chains/paper12.toml")["presentation"]["symbol"]["value"]
     else:
         chain = raw(f"chains/{r.model.name}.toml")
         lim, trunk = chain["limits"], chain["torque"]["groups"]["trunk"]["value"]
+        symbol = chain["presentation"]["symbol"]["value"]
     out = {}
     q, qd = np.rad2deg(r.q), np.rad2deg(r.qd)
     for key, c in pl["caps_deg_s"].items():          # the caps themselves are checked above (theta8)
@@ -789,7 +791,7 @@ def _expected_failures(d) -> dict:
     peaks = {j: np.max(np.abs(r.torques.tau[:, j - 1])) for j in trunk}
     j = max(peaks, key=peaks.get)
     if peaks[j] > trunk_max:
-        out[("trunk torque", f"theta{j}")] = [f"{peaks[j]:.0f} N m at theta{j}", f"above {trunk_max:g} N m"]
+        out[("trunk torque", f"theta{j}")] = [f"{peaks[j]:.0f} N m at {symbol}{j} (", f"above {trunk_max:g} N m"]
     for row in serve.literature_comparison(d):
         if row["model"] is None:
             continue

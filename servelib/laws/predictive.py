@@ -159,8 +159,9 @@ def _from_solution(start, N1, N2):
 def solve(model, body, qI, qF, v, J, free, settings, traj, ps: PredictiveSettings, hip=None, start=None):
     """Build and solve the NLP (module docstring). Returns a dict of the solution and diagnostics.
     ``start``: a solution dict on another mesh to start from (else the warm start of ``ps``)."""
-    import casadi as ca
+    from servelib.rnea import import_casadi
 
+    ca = import_casadi()
     act = actuators.ActuatorParams.for_model(model)
     act.check_actuated(free)
     idx = np.flatnonzero(free)
