@@ -27,6 +27,7 @@ about ``+n_j``).
 
 from __future__ import annotations
 
+import os
 import sys
 from dataclasses import dataclass
 
@@ -247,17 +248,18 @@ def inverse_dynamics(model, body, q, qd, qdd, a_root=None):
 
 def import_casadi():
     """The ``casadi`` module, or :class:`~servelib.errors.SolverError` when it cannot load because
-    this process loaded OpenSim first: OpenSim 4.6's wheel bundles its own CasADi (3.6.5) under the
+    this process loaded OpenSim first (or inherited the ``LD_LIBRARY_PATH`` that ``import opensim``
+    sets): OpenSim 4.6's wheel bundles its own CasADi (3.6.5) under the
     library name of the ``casadi`` package's (``libcasadi.so.3.7``), and one process holds only one."""
     try:
         import casadi
     except ImportError as exc:
-        if "opensim" in sys.modules:
+        if "opensim" in sys.modules or "opensim" in os.environ.get("LD_LIBRARY_PATH", ""):
             from servelib.errors import SolverError
 
-            raise SolverError("CasADi cannot load in a process that has already loaded OpenSim (OpenSim 4.6 "
-                              "bundles its own CasADi under the same library name): run the predictive law "
-                              "in a process of its own") from exc
+            raise SolverError("CasADi cannot load in a process that has already loaded OpenSim, or whose "
+                              "LD_LIBRARY_PATH names OpenSim's folder (OpenSim 4.6 bundles its own CasADi "
+                              "under the same library name): run the predictive law in a process of its own") from exc
         raise
     return casadi
 

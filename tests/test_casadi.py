@@ -8,6 +8,7 @@ both engines' tests in one suite."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,11 +18,25 @@ import pytest
 HERE = Path(__file__).resolve().parent
 
 
+def _env_without_opensim_libraries() -> dict:
+    """This process's environment without the folders ``import opensim`` put on ``LD_LIBRARY_PATH``
+    (it prepends its own package folder, which holds its CasADi library): a child started from a
+    worker that imported OpenSim would otherwise load OpenSim's CasADi for the ``casadi`` package."""
+    env = dict(os.environ)
+    keep = [p for p in env.get("LD_LIBRARY_PATH", "").split(os.pathsep)
+            if p and Path(p, "libcasadi.so").exists() is False]
+    if keep:
+        env["LD_LIBRARY_PATH"] = os.pathsep.join(keep)
+    else:
+        env.pop("LD_LIBRARY_PATH", None)
+    return env
+
+
 @pytest.mark.parametrize("cases", ["casadi_rnea.py", "casadi_predictive.py"])
 def test_in_a_process_of_its_own(cases):
     r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-o", "addopts=", "-p", "no:cacheprovider",
                         "-p", "no:xdist", str(HERE / cases)], cwd=HERE.parent, capture_output=True, text=True,
-                       timeout=1800)
+                       timeout=1800, env=_env_without_opensim_libraries())
     assert r.returncode == 0, r.stdout[-6000:] + r.stderr[-2000:]
     assert " passed" in r.stdout and " failed" not in r.stdout and "error" not in r.stdout.splitlines()[-1]
 
