@@ -17,6 +17,7 @@ import pytest
 
 from servelib import dynamics, engines, kinematics, opensim_export, recording, urdf
 from servelib.params import data_dir
+from chain_engines import assert_frames_equal_pinocchio
 
 CHAIN_FILE = Path(__file__).resolve().parent / "data" / "chains" / "arm7.toml"
 NJ = 7
@@ -111,16 +112,7 @@ def test_forward_kinematics_equals_pinocchio(arm7, pin7):
     model, _ = arm7
     pm, pd, idx = pin7
     q, _, _ = _states(6, 1)
-    st = kinematics.forward_kinematics(model, q)
-    for i in range(len(q)):
-        x = np.zeros(pm.nq)
-        x[idx] = q[i]
-        pin.forwardKinematics(pm, pd, x)
-        pin.updateFramePlacements(pm, pd)
-        for k, b in enumerate(model.bodies):
-            f = pd.oMf[pm.getFrameId(b)]
-            np.testing.assert_allclose(f.translation, st.o_body[i, k], rtol=0, atol=1e-12, err_msg=b)
-            np.testing.assert_allclose(f.rotation, st.R_body[i, k], rtol=0, atol=1e-12, err_msg=b)
+    assert_frames_equal_pinocchio(pin, model, pm, pd, idx, q)
 
 
 def test_inverse_dynamics_equals_pinocchio_rnea(arm7, pin7):

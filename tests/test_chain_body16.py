@@ -15,6 +15,7 @@ import pytest
 
 from servelib import dynamics, engines, hipdrive, ik, kinematics, opensim_export, urdf
 from servelib.params import load
+from chain_engines import assert_frames_equal_pinocchio
 
 NAME = "body16"
 NJ = 16
@@ -177,16 +178,7 @@ def test_forward_kinematics_equals_pinocchio(body16, pin16):
     model, _ = body16
     pm, pd, idx, _ = pin16
     q, _, _ = _states(6, 1)
-    st = kinematics.forward_kinematics(model, q)
-    for i in range(len(q)):
-        x = np.zeros(pm.nq)
-        x[idx] = q[i]
-        pin.forwardKinematics(pm, pd, x)
-        pin.updateFramePlacements(pm, pd)
-        for k, b in enumerate(model.bodies):
-            f = pd.oMf[pm.getFrameId(b)]
-            np.testing.assert_allclose(f.translation, st.o_body[i, k], rtol=0, atol=1e-12, err_msg=b)
-            np.testing.assert_allclose(f.rotation, st.R_body[i, k], rtol=0, atol=1e-12, err_msg=b)
+    assert_frames_equal_pinocchio(pin, model, pm, pd, idx, q)
 
 
 def test_inverse_dynamics_equals_pinocchio_rnea_with_a_moving_root(body16, pin16):
